@@ -1,0 +1,92 @@
+"""The identification Jacobian: derivative of the measured pose with respect to every
+geometric parameter, by forward-mode automatic differentiation through forward kinematics.
+
+For actuator inputs ``q_k`` (N poses) and the flat parameter vector ``p`` (n_params), the
+Jacobian block of pose ``k`` is ``d measure(FK(q_k, p)) / dp`` (dof, n_params), computed by
+``jax.jacfwd`` (one forward pass per parameter, n_params << N * dof) through the implicitly
+differentiated Newton solve, and vmapped over poses.
+"""
+
+import equinox as eqx
+import jax
+
+from ._errors import JaxcalInputError
+from ._kinematics import check_batch_shape, forward_kinematics
+from ._manipulator import AbstractManipulator, AbstractParameters, flatten_parameters
+from ._measurement import Measurement
+
+
+class IdentificationJacobian(eqx.Module):
+    """Result of :func:`identification_jacobian`.
+
+    **Fields:**
+
+    - `jacobian`: (N, dof, n_params) derivative of each measured component (m or rad) with
+      respect to each flat parameter (m or rad).
+    - `prediction`: (N, dof) measured components the model predicts, m and rad.
+    - `converged`: (N,) whether forward kinematics converged at each pose.
+    """
+
+    jacobian: jax.Array
+    prediction: jax.Array
+    converged: jax.Array
+
+    def weighted(self, measurement: Measurement):
+        """The stacked, weighted Jacobian (N * dof, n_params): each row divided by its std."""
+        scaled = self.jacobian * measurement.weights[None, :, None]
+        return scaled.reshape(-1, scaled.shape[-1])
+
+
+def _check_actuator_batch(manipulator, actuators):
+    actuators = check_batch_shape(actuators, manipulator.n_actuators, "actuators", manipulator)
+    if actuators.ndim != 2:
+        raise JaxcalInputError(
+            f"actuators must be a batch of shape (N, {manipulator.n_actuators}), "
+            f"got shape {tuple(actuators.shape)}"
+        )
+    return actuators
+
+
+@eqx.filter_jit
+def predict_measurements(
+    manipulator: AbstractManipulator,
+    params: AbstractParameters,
+    actuators,
+    measurement: Measurement,
+):
+    """``(prediction (N, dof), converged (N,))`` for actuator inputs (N, n_actuators), m."""
+    actuators = _check_actuator_batch(manipulator, actuators)
+
+    def one(q):
+        fk = forward_kinematics(manipulator, params, q)
+        return measurement.measure(fk.pose), fk.converged
+
+    return jax.vmap(one)(actuators)
+
+
+@eqx.filter_jit
+def identification_jacobian(
+    manipulator: AbstractManipulator,
+    params: AbstractParameters,
+    actuators,
+    measurement: Measurement,
+) -> IdentificationJacobian:
+    """Identification Jacobian at actuator inputs ``actuators`` (N, n_actuators), m.
+
+    Differentiates with respect to the flat vector of ``params`` (see
+    :func:`jaxcal.parameter_names` for its order). Jit- and vmap-compatible.
+    """
+    actuators = _check_actuator_batch(manipulator, actuators)
+    flat, unflatten = flatten_parameters(params)
+
+    def measured(p, q):
+        fk = forward_kinematics(manipulator, unflatten(p), q)
+        prediction = measurement.measure(fk.pose)
+        return prediction, (prediction, fk.converged)
+
+    def one(q):
+        jac, (prediction, converged) = jax.jacfwd(measured, has_aux=True)(flat, q)
+        return jac, prediction, converged
+
+    jac, prediction, converged = jax.vmap(one)(actuators)
+    return IdentificationJacobian(jac, prediction, converged)

@@ -1,0 +1,259 @@
+"""Forward and inverse kinematics, written once for every manipulator.
+
+Both solve the manipulator's closed-loop constraint by Newton's method
+(:func:`jaxcal._root.newton_root`), so both are jit- and vmap-compatible and differentiable, in
+forward and reverse mode and to any order, with respect to the actuator inputs or task
+coordinates and the geometric parameters. Neither raises on failure inside traced code: each
+returns per-pose flags (``converged``, ``within_stroke``) to be checked by the caller.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ._errors import JaxcalInputError
+from ._manipulator import AbstractManipulator, AbstractParameters
+from ._root import NewtonOptions, newton_root
+
+#: Largest constraint residual (m) at which a Newton solution counts as converged.
+RESIDUAL_TOLERANCE = 1e-10
+
+#: Slack (m) on the stroke limits, so that a pose computed at the limit is inside.
+STROKE_SLACK = 1e-12
+
+
+class ForwardKinematicsResult(eqx.Module):
+    """Result of :func:`forward_kinematics` for one pose (add a leading axis when batched).
+
+    **Fields:**
+
+    - `pose`: (6,) platform pose, x, y, z in m and alpha, beta, gamma in rad.
+    - `configuration`: (n_configuration,) the solved loop-closure unknowns.
+    - `converged`: whether Newton's method closed the loops (residual below
+      ``RESIDUAL_TOLERANCE`` m, everything finite) in the working assembly mode
+      (``manipulator.in_working_mode``).
+    - `within_stroke`: whether the actuator inputs lie inside the stroke.
+    - `residual_norm`: max absolute constraint residual at the solution, m.
+    """
+
+    pose: jax.Array
+    configuration: jax.Array
+    converged: jax.Array
+    within_stroke: jax.Array
+    residual_norm: jax.Array
+
+
+class InverseKinematicsResult(eqx.Module):
+    """Result of :func:`inverse_kinematics` for one target (add a leading axis when batched).
+
+    **Fields:**
+
+    - `actuators`: (n_actuators,) actuator inputs, m.
+    - `pose`: (6,) the full platform pose reached, parasitic components included.
+    - `configuration`: (n_configuration,) the solved loop-closure unknowns.
+    - `converged`, `within_stroke`, `residual_norm`: as in :class:`ForwardKinematicsResult`.
+    """
+
+    actuators: jax.Array
+    pose: jax.Array
+    configuration: jax.Array
+    converged: jax.Array
+    within_stroke: jax.Array
+    residual_norm: jax.Array
+
+
+def within_stroke(manipulator: AbstractManipulator, actuators):
+    """Whether actuator inputs (..., n_actuators), m, all lie inside the stroke: (...,) bool."""
+    lower, upper = manipulator.stroke_bounds
+    inside = (actuators >= lower - STROKE_SLACK) & (actuators <= upper + STROKE_SLACK)
+    return jnp.all(inside, axis=-1)
+
+
+def check_batch_shape(array, size: int, what: str, manipulator: AbstractManipulator):
+    """``array`` as a float64 JAX array of shape (size,) or (N, size), or a clear error."""
+    array = jnp.asarray(array, dtype=jnp.float64)
+    if array.ndim not in (1, 2) or array.shape[-1] != size:
+        raise JaxcalInputError(
+            f"{what} for model {manipulator.name!r} must have shape ({size},) or (N, {size}), "
+            f"got shape {tuple(array.shape)}"
+        )
+    return array
+
+
+def _is_converged(residual):
+    size = jnp.max(jnp.abs(residual))
+    return jnp.isfinite(size) & (size <= RESIDUAL_TOLERANCE), size
+
+
+@eqx.filter_jit
+def forward_kinematics(
+    manipulator: AbstractManipulator,
+    params: AbstractParameters,
+    actuators,
+    initial_configuration=None,
+    options: NewtonOptions = NewtonOptions(),
+) -> ForwardKinematicsResult:
+    """Platform pose for actuator inputs ``actuators`` (n_actuators,), m.
+
+    **Arguments:**
+
+    - `manipulator`: the static description.
+    - `params`: its geometric parameters (a pytree of arrays, SI units).
+    - `actuators`: (n_actuators,) actuator inputs, m, or (N, n_actuators) for a batch (the
+      result then has a leading axis N).
+    - `initial_configuration`: Newton's warm start; the home configuration by default.
+    - `options`: Newton iteration limits.
+
+    Returns a :class:`ForwardKinematicsResult`. Differentiable with respect to ``actuators`` and
+    ``params`` through the implicit function theorem.
+    """
+    actuators = check_batch_shape(
+        actuators, manipulator.n_actuators, f"actuators {manipulator.actuator_names}", manipulator
+    )
+    if actuators.ndim == 2:
+        return jax.vmap(
+            lambda q: forward_kinematics(manipulator, params, q, initial_configuration, options)
+        )(actuators)
+    if initial_configuration is None:
+        initial_configuration = manipulator.home_configuration()
+
+    def loop_closure(configuration, theta):
+        q, p = theta
+        return manipulator.constraint(configuration, q, p)
+
+    configuration = newton_root(
+        loop_closure, initial_configuration, (actuators, params), options
+    )
+    converged, residual_norm = _is_converged(loop_closure(configuration, (actuators, params)))
+    converged = converged & manipulator.in_working_mode(configuration, actuators, params)
+    return ForwardKinematicsResult(
+        pose=manipulator.platform_pose(configuration, params),
+        configuration=configuration,
+        converged=converged,
+        within_stroke=within_stroke(manipulator, actuators),
+        residual_norm=residual_norm,
+    )
+
+
+@eqx.filter_jit
+def inverse_kinematics(
+    manipulator: AbstractManipulator,
+    params: AbstractParameters,
+    task,
+    options: NewtonOptions = NewtonOptions(),
+) -> InverseKinematicsResult:
+    """Actuator inputs and full pose for task coordinates ``task`` (n_task,).
+
+    The task coordinates are the pose components ``manipulator.task_components`` (for the
+    3-PRS: z in m, alpha and beta in rad; for the solar tracker: alpha and beta in rad). The
+    loop-closure equations and ``pose[task_components] = task`` are solved together for the
+    configuration and the actuator inputs, starting from the model's
+    ``inverse_kinematics_guess`` (its closed form for the nominal geometry, where it has one).
+
+    ``task`` may be (n_task,) or (N, n_task) for a batch. Returns an
+    :class:`InverseKinematicsResult`; differentiable with respect to ``task`` and ``params``.
+    """
+    task = check_batch_shape(
+        task, len(manipulator.task_components), f"task {manipulator.task_names}", manipulator
+    )
+    if task.ndim == 2:
+        return jax.vmap(lambda t: inverse_kinematics(manipulator, params, t, options))(task)
+    n_configuration = manipulator.n_configuration
+
+    def system(unknowns, theta):
+        # No arrays may be closed over here: the function is a static argument of the solver.
+        target, p = theta
+        configuration, q = unknowns[:n_configuration], unknowns[n_configuration:]
+        loops = manipulator.constraint(configuration, q, p)
+        pose = manipulator.platform_pose(configuration, p)
+        return jnp.concatenate([loops, pose[jnp.asarray(manipulator.task_components)] - target])
+
+    configuration0, actuators0 = manipulator.inverse_kinematics_guess(task, params)
+    configuration0, actuators0 = jax.lax.stop_gradient((configuration0, actuators0))
+    unknowns = newton_root(
+        system, jnp.concatenate([configuration0, actuators0]), (task, params), options
+    )
+    converged, residual_norm = _is_converged(system(unknowns, (task, params)))
+    configuration, actuators = unknowns[:n_configuration], unknowns[n_configuration:]
+    converged = converged & manipulator.in_working_mode(configuration, actuators, params)
+    return InverseKinematicsResult(
+        actuators=actuators,
+        pose=manipulator.platform_pose(configuration, params),
+        configuration=configuration,
+        converged=converged,
+        within_stroke=within_stroke(manipulator, actuators),
+        residual_norm=residual_norm,
+    )
+
+
+def task_grid(manipulator: AbstractManipulator, points_per_axis: int):
+    """A regular grid over the output range: (points_per_axis ** n_task, n_task)."""
+    lower, upper = manipulator.output_range_bounds
+    axes = [jnp.linspace(lo, hi, points_per_axis) for lo, hi in zip(lower, upper)]
+    mesh = jnp.meshgrid(*axes, indexing="ij")
+    return jnp.stack([m.ravel() for m in mesh], axis=-1)
+
+
+def sample_tasks(manipulator: AbstractManipulator, key, n_poses: int):
+    """``n_poses`` task coordinates (n_poses, n_task) drawn uniformly over the output range."""
+    lower, upper = manipulator.output_range_bounds
+    u = jax.random.uniform(key, (n_poses, lower.shape[0]), dtype=lower.dtype)
+    return lower + u * (upper - lower)
+
+
+class WorkspaceReport(eqx.Module):
+    """Result of :func:`check_workspace` over a grid of task coordinates (n_grid leading axis).
+
+    **Fields:**
+
+    - `tasks`: (n_grid, n_task) the grid.
+    - `inverse_ok`: (n_grid,) inverse kinematics converged inside the stroke.
+    - `forward_ok`: (n_grid,) forward kinematics from those actuator inputs converged back to
+      the same pose (within 1e-9 m / rad).
+    - `constraint_condition`: (n_grid,) condition number of the loop-closure Jacobian with
+      respect to the configuration (forward-kinematic singularity where it blows up).
+    - `inverse_condition`: (n_grid,) condition number of the inverse-kinematic system (its
+      blow-up is an inverse-kinematic or mixed singularity).
+    """
+
+    tasks: jax.Array
+    inverse_ok: jax.Array
+    forward_ok: jax.Array
+    constraint_condition: jax.Array
+    inverse_condition: jax.Array
+
+    @property
+    def all_ok(self) -> bool:
+        return bool(jnp.all(self.inverse_ok & self.forward_ok))
+
+
+def check_workspace(
+    manipulator: AbstractManipulator, params: AbstractParameters, points_per_axis: int = 7
+) -> WorkspaceReport:
+    """Check the output range for singularities and kinematic failures on a regular grid."""
+    tasks = task_grid(manipulator, points_per_axis)
+    components = jnp.asarray(manipulator.task_components)
+
+    def one(task):
+        ik = inverse_kinematics(manipulator, params, task)
+        fk = forward_kinematics(manipulator, params, ik.actuators)
+        same = jnp.max(jnp.abs(fk.pose - ik.pose)) < 1e-9
+        phi_x = jax.jacfwd(manipulator.constraint, argnums=0)(
+            ik.configuration, ik.actuators, params
+        )
+        phi_q = jax.jacfwd(manipulator.constraint, argnums=1)(
+            ik.configuration, ik.actuators, params
+        )
+        pose_x = jax.jacfwd(manipulator.platform_pose, argnums=0)(ik.configuration, params)
+        inverse_system = jnp.block(
+            [[phi_x, phi_q], [pose_x[components], jnp.zeros((len(task), phi_q.shape[1]))]]
+        )
+        return (
+            ik.converged & ik.within_stroke,
+            fk.converged & same,
+            jnp.linalg.cond(phi_x),
+            jnp.linalg.cond(inverse_system),
+        )
+
+    inverse_ok, forward_ok, cond_x, cond_ik = jax.jit(jax.vmap(one))(tasks)
+    return WorkspaceReport(tasks, inverse_ok, forward_ok, cond_x, cond_ik)

@@ -1,0 +1,174 @@
+"""The interface every manipulator implements, and the parameter bookkeeping shared by all.
+
+A manipulator is described by two objects, as in Pinocchio's split of ``Model`` and algorithms:
+
+- an :class:`AbstractManipulator`: the constant, static description (joint structure, stroke,
+  output range, which pose components are the task coordinates) with three pure methods, its
+  closed-loop ``constraint``, its ``platform_pose`` and its ``nominal_parameters``;
+- a parameters pytree (an ``eqx.Module`` of arrays, SI units): the geometric parameters that
+  calibration identifies. Every algorithm in jaxcal takes both and works for every manipulator.
+
+The *configuration* ``x`` is whatever unknowns close the vector loops for given actuator inputs
+``q``: for the 3-PRS it is the platform pose itself; for the solar tracker it is the three joint
+angles of the central RU chain. ``constraint(x, q, params) = 0`` has as many equations as ``x``
+has entries.
+
+The platform *pose* is the 6-vector ``(x, y, z, alpha, beta, gamma)`` in metres and radians,
+the angles as in :mod:`jaxcal._rotation` (``R = Rx(alpha) Ry(beta) Rz(gamma)``).
+"""
+
+import abc
+import dataclasses
+from typing import ClassVar
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+POSE_COMPONENT_NAMES = ("x", "y", "z", "alpha", "beta", "gamma")
+POSE_COMPONENT_UNITS = ("m", "m", "m", "rad", "rad", "rad")
+
+
+class AbstractParameters(eqx.Module):
+    """Base of the geometric-parameter pytrees: array fields in SI units.
+
+    Subclasses set ``component_labels`` (field name -> names of the entries along the field's
+    last axis) and ``units`` (field name -> ``"m"`` or ``"rad"``) so that every entry of the
+    flat parameter vector gets a readable name and a unit.
+    """
+
+    component_labels: ClassVar[dict] = {}
+    units: ClassVar[dict] = {}
+
+
+class AbstractManipulator(eqx.Module):
+    """Static description of a parallel manipulator; see the module docstring.
+
+    Subclasses define the class constants ``name``, ``actuator_names``,
+    ``configuration_names`` and ``task_components`` (indices into the pose 6-vector of the task
+    coordinates that inverse kinematics takes), ``measurement_point`` (the default measured
+    point in the platform frame, m), the fields ``stroke`` (per actuator, ``(lower,
+    upper)`` in m) and ``output_range`` (per task coordinate, ``(lower, upper)`` in m or rad),
+    and the abstract methods below.
+    """
+
+    name: ClassVar[str]
+    description: ClassVar[str]
+    actuator_names: ClassVar[tuple]
+    configuration_names: ClassVar[tuple]
+    task_components: ClassVar[tuple]
+    measurement_point: ClassVar[tuple] = (0.0, 0.0, 0.0)
+
+    stroke: eqx.AbstractVar[tuple]
+    output_range: eqx.AbstractVar[tuple]
+
+    @abc.abstractmethod
+    def nominal_parameters(self) -> AbstractParameters:
+        """The geometric parameters of the nominal (as-designed) machine."""
+
+    @abc.abstractmethod
+    def constraint(self, configuration, actuators, params):
+        """Closed-loop residual (n_configuration,), in m, zero where the loops close."""
+
+    @abc.abstractmethod
+    def platform_pose(self, configuration, params):
+        """Pose 6-vector (x, y, z [m], alpha, beta, gamma [rad]) of the platform frame."""
+
+    @abc.abstractmethod
+    def home_configuration(self):
+        """Configuration (n_configuration,) at the middle of the output range, nominal geometry.
+
+        Newton's method starts here unless told otherwise.
+        """
+
+    def in_working_mode(self, configuration, actuators, params):
+        """Whether a solution of the loop closure is in the working assembly mode (bool).
+
+        Newton's method can land on another solution of the same equations (a platform flipped
+        over, a link on the wrong side of its slider); such a solution counts as a failure.
+        The default accepts every solution.
+        """
+        del configuration, actuators, params
+        return True
+
+    def inverse_kinematics_guess(self, task, params):
+        """Starting point ``(configuration, actuators)`` for inverse kinematics at ``task``.
+
+        The default is the home configuration and mid-stroke; models with a closed-form
+        solution for their nominal geometry return it (a perfect start when ``params`` is
+        nominal, a close one when it carries small errors).
+        """
+        del task, params
+        lower, upper = self.stroke_bounds
+        return self.home_configuration(), 0.5 * (lower + upper)
+
+    # Derived properties shared by all models.
+
+    @property
+    def n_actuators(self) -> int:
+        return len(self.actuator_names)
+
+    @property
+    def n_configuration(self) -> int:
+        return len(self.configuration_names)
+
+    @property
+    def task_names(self) -> tuple:
+        return tuple(POSE_COMPONENT_NAMES[i] for i in self.task_components)
+
+    @property
+    def task_units(self) -> tuple:
+        return tuple(POSE_COMPONENT_UNITS[i] for i in self.task_components)
+
+    @property
+    def stroke_bounds(self):
+        """``(lower, upper)`` actuator limits, two (n_actuators,) arrays in m."""
+        bounds = np.asarray(self.stroke, dtype=np.float64)
+        return jnp.asarray(bounds[:, 0]), jnp.asarray(bounds[:, 1])
+
+    @property
+    def output_range_bounds(self):
+        """``(lower, upper)`` task-coordinate limits, two (n_task,) arrays in m or rad."""
+        bounds = np.asarray(self.output_range, dtype=np.float64)
+        return jnp.asarray(bounds[:, 0]), jnp.asarray(bounds[:, 1])
+
+
+def flatten_parameters(params: AbstractParameters):
+    """``(flat, unflatten)``: the parameters as one (n_params,) vector, and the way back."""
+    return ravel_pytree(params)
+
+
+def parameter_names(params: AbstractParameters) -> list:
+    """Readable names of the entries of the flat parameter vector, in its order.
+
+    A field ``base_point`` of shape (3, 3) with labels ``("x", "y", "z")`` gives
+    ``base_point[0].x, base_point[0].y, ..., base_point[2].z``.
+    """
+    names = []
+    for field in dataclasses.fields(params):
+        value = np.asarray(getattr(params, field.name))
+        labels = type(params).component_labels.get(field.name)
+        for index in np.ndindex(value.shape):
+            if labels is not None:
+                leading, last = index[:-1], labels[index[-1]]
+            else:
+                leading, last = index, None
+            name = field.name + "".join(f"[{i}]" for i in leading)
+            names.append(name if last is None else f"{name}.{last}")
+    return names
+
+
+def parameter_units(params: AbstractParameters) -> list:
+    """Unit (``"m"`` or ``"rad"``) of each entry of the flat parameter vector."""
+    units = []
+    for field in dataclasses.fields(params):
+        size = int(np.size(getattr(params, field.name)))
+        units.extend([type(params).units[field.name]] * size)
+    return units
+
+
+def parameters_as_dict(params: AbstractParameters) -> dict:
+    """``{name: value}`` of the flat parameter vector, values as Python floats (SI units)."""
+    flat, _ = flatten_parameters(params)
+    return dict(zip(parameter_names(params), np.asarray(flat).tolist()))

@@ -1,0 +1,83 @@
+"""Measurement models: which components of the pose an instrument measures, and how well.
+
+The instrument measures the pose of a tool frame fixed to the platform: its origin is
+``tool_point`` (platform frame, m; the platform origin by default), its axes are the platform's.
+Measured components, in m and rad (angles as in :mod:`jaxcal._rotation`):
+
+- 6-DOF (``dof=6``): x, y, z, alpha, beta, gamma.
+- 5-DOF (``dof=5``): x, y, z, alpha, beta; everything but gamma, the rotation about the platform
+  normal (the tool axis), which neither a machining head nor a solar tracker needs and which a
+  5-DOF probe does not see.
+- 3-DOF (``dof=3``): x, y, z only, the common laser-tracker case.
+
+Weighting: every residual row is divided by the standard deviation of its component
+(``position_std`` in m, ``orientation_std`` in rad), which makes the rows dimensionless and of
+equal statistical weight; the weighted least-squares solution is then the maximum-likelihood
+one for independent Gaussian noise.
+"""
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ._errors import JaxcalInputError
+from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS
+from ._rotation import rotation_from_angles
+
+_COMPONENTS = {6: (0, 1, 2, 3, 4, 5), 5: (0, 1, 2, 3, 4), 3: (0, 1, 2)}
+
+
+class Measurement(eqx.Module):
+    """A measurement model (see the module docstring).
+
+    **Arguments:**
+
+    - `dof`: 6, 5 or 3.
+    - `position_std`: standard deviation of a position component, m (5e-6).
+    - `orientation_std`: standard deviation of an angle, rad (2e-5).
+    - `tool_point`: (3,) measured point in the platform frame, m.
+    """
+
+    dof: int = eqx.field(static=True, default=6)
+    position_std: float = eqx.field(static=True, default=5e-6)
+    orientation_std: float = eqx.field(static=True, default=2e-5)
+    tool_point: tuple = eqx.field(static=True, default=(0.0, 0.0, 0.0))
+
+    def __check_init__(self):
+        if self.dof not in _COMPONENTS:
+            raise JaxcalInputError(f"measurement dof must be 6, 5 or 3, got {self.dof!r}")
+        for name in ("position_std", "orientation_std"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value > 0):
+                raise JaxcalInputError(f"{name} must be a positive number, got {value!r}")
+        if len(self.tool_point) != 3:
+            raise JaxcalInputError(f"tool_point must have 3 entries (m), got {self.tool_point!r}")
+
+    @property
+    def components(self) -> tuple:
+        """Indices into the pose 6-vector of the measured components."""
+        return _COMPONENTS[self.dof]
+
+    @property
+    def component_names(self) -> tuple:
+        return tuple(POSE_COMPONENT_NAMES[i] for i in self.components)
+
+    @property
+    def component_units(self) -> tuple:
+        return tuple(POSE_COMPONENT_UNITS[i] for i in self.components)
+
+    @property
+    def standard_deviations(self):
+        """(dof,) standard deviation of each measured component, m or rad."""
+        std = [self.position_std] * 3 + [self.orientation_std] * 3
+        return jnp.asarray([std[i] for i in self.components])
+
+    @property
+    def weights(self):
+        """(dof,) row weights, ``1 / standard_deviations``."""
+        return 1.0 / self.standard_deviations
+
+    def measure(self, pose):
+        """Measured components (dof,) of the tool frame for a platform pose (6,)."""
+        tool = pose[:3] + rotation_from_angles(pose[3:]) @ jnp.asarray(self.tool_point)
+        full = jnp.concatenate([tool, pose[3:]])
+        return full[jnp.asarray(self.components)]

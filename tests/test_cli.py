@@ -1,0 +1,81 @@
+import json
+import shutil
+import subprocess
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcal
+from jaxcal.cli import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_models_lists_both(capsys):
+    code, out, _ = run(capsys, "models", "--json")
+    assert code == 0
+    assert [m["name"] for m in json.loads(out)["models"]] == ["3prs", "ru-pus-prs"]
+
+
+def test_params_are_the_nominal_values_in_si_units(capsys):
+    code, out, _ = run(capsys, "params", "--model", "3prs", "--json")
+    assert code == 0
+    payload = json.loads(out)
+    assert payload["n_params"] == 36
+    values = {p["name"]: (p["value"], p["unit"]) for p in payload["parameters"]}
+    assert values["link_length[1]"] == (0.4, "m")
+    np.testing.assert_allclose(values["base_point[1].x"][0], 0.25 * np.cos(2 * np.pi / 3))
+    assert values["revolute_axis[0].azimuth"] == (pytest.approx(np.pi / 2), "rad")
+
+
+def test_fk_prints_the_pose_and_agrees_with_the_library(capsys):
+    code, out, _ = run(capsys, "fk", "--model", "3prs", "--q", "0.1,0.12,0.11", "--json")
+    assert code == 0
+    payload = json.loads(out)
+    assert payload["converged"] is True
+    manipulator = jaxcal.ThreePRS()
+    fk = jaxcal.forward_kinematics(manipulator, manipulator.nominal_parameters(), jnp.array([0.1, 0.12, 0.11]))
+    np.testing.assert_allclose([payload["pose"][k] for k in jaxcal.POSE_COMPONENT_NAMES], fk.pose, atol=1e-15)
+    assert payload["units"]["gamma"] == "rad"
+
+
+def test_identifiability_reports_rank_33_for_the_three_prs(capsys):
+    code, out, _ = run(capsys, "identifiability", "--model", "3prs", "--dof", "6", "--json")
+    assert code == 0
+    payload = json.loads(out)
+    for key in ("model", "dof", "n_params", "rank", "identifiable", "unidentifiable",
+                "singular_values", "condition_number"):
+        assert key in payload
+    assert (payload["model"], payload["dof"], payload["n_params"], payload["rank"]) == ("3prs", 6, 36, 33)
+    assert len(payload["identifiable"]) == 33 and len(payload["unidentifiable"]) == 3
+
+
+@pytest.mark.parametrize(
+    "argv, code, message",
+    [
+        (["fk", "--model", "hexapod", "--q", "0.1"], 2, "unknown model 'hexapod'; known models: 3prs, ru-pus-prs"),
+        (["fk", "--model", "3prs", "--q", "0.1,0.1"], 2, "has 3 actuators"),
+        (["fk", "--model", "3prs", "--q", "0.1,abc,0.1"], 2, "entry 2 ('abc') is not a number"),
+        (["fk", "--model", "3prs", "--q", "0.1,nan,0.1"], 2, "entry 2 is nan"),
+        (["fk", "--model", "3prs", "--q", "0.1,0.1,0.35"], 2, "actuator q2 = 0.35 m is outside its stroke [0.0, 0.3] m"),
+        (["fk", "--model", "3prs", "--q", "0.0,0.3,0.0"], 1, "forward kinematics did not converge for --q 0.0,0.3,0.0"),
+        (["identifiability", "--model", "3prs", "--poses", "0"], 2, "--poses must be a positive integer"),
+    ],
+)
+def test_bad_input_gets_a_clear_message_and_exit_code(capsys, argv, code, message):
+    result, out, err = run(capsys, *argv)
+    assert result == code
+    assert message in err
+    assert "Traceback" not in err and out == ""
+
+
+def test_console_script_is_installed():
+    executable = shutil.which("jaxcal")
+    assert executable is not None, "the jaxcal console script is not on PATH"
+    result = subprocess.run([executable, "models"], capture_output=True, text=True, check=True)
+    assert "3prs" in result.stdout and "ru-pus-prs" in result.stdout

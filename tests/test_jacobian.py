@@ -1,0 +1,87 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import MODEL_NAMES, perturbed_parameters
+
+import jaxcal
+
+
+def _poses(manipulator, params, n, seed):
+    tasks = jaxcal.sample_tasks(manipulator, jax.random.PRNGKey(seed), n)
+    return jaxcal.inverse_kinematics(manipulator, params, tasks).actuators
+
+
+@pytest.mark.parametrize("name", MODEL_NAMES)
+@pytest.mark.parametrize("dof", [6, 3])
+def test_identification_jacobian_matches_central_differences(name, dof):
+    manipulator = jaxcal.get_model(name)
+    params = perturbed_parameters(manipulator.nominal_parameters(), jax.random.PRNGKey(11))
+    measurement = jaxcal.Measurement(dof=dof, tool_point=manipulator.measurement_point)
+    q = _poses(manipulator, params, 6, 12)
+    result = jaxcal.identification_jacobian(manipulator, params, q, measurement)
+    assert bool(result.converged.all())
+    flat, unflatten = jaxcal.flatten_parameters(params)
+
+    def predicted(f):
+        return jaxcal.predict_measurements(manipulator, unflatten(f), q, measurement)[0]
+
+    h = 1e-6
+    fd = jnp.stack(
+        [
+            (predicted(flat.at[i].add(h)) - predicted(flat.at[i].add(-h))) / (2 * h)
+            for i in range(flat.shape[0])
+        ],
+        axis=-1,
+    )
+    error = float(jnp.max(jnp.abs(result.jacobian - fd)))
+    assert error <= 1e-6 * float(jnp.max(jnp.abs(result.jacobian)))
+    np.testing.assert_allclose(result.prediction, predicted(flat), atol=1e-15)
+
+
+def test_identification_jacobian_jit_equals_eager_and_vmap_equals_loop(model):
+    params = model.nominal_parameters()
+    measurement = jaxcal.Measurement(dof=5)
+    q = _poses(model, params, 2, 13)
+    batched = jaxcal.identification_jacobian(model, params, q, measurement)
+    with jax.disable_jit():
+        eager = jaxcal.identification_jacobian(model, params, q[:1], measurement)
+    np.testing.assert_allclose(eager.jacobian[0], batched.jacobian[0], atol=1e-12)
+    for k in range(q.shape[0]):
+        single = jaxcal.identification_jacobian(model, params, q[k : k + 1], measurement)
+        np.testing.assert_allclose(single.jacobian[0], batched.jacobian[k], atol=1e-14)
+
+
+def test_weighted_jacobian_divides_rows_by_their_standard_deviation():
+    manipulator = jaxcal.ThreePRS()
+    params = manipulator.nominal_parameters()
+    measurement = jaxcal.Measurement(dof=5, position_std=1e-5, orientation_std=4e-5)
+    q = _poses(manipulator, params, 2, 14)
+    result = jaxcal.identification_jacobian(manipulator, params, q, measurement)
+    stacked = result.weighted(measurement)
+    assert stacked.shape == (2 * 5, 36)
+    np.testing.assert_allclose(stacked[5 + 1], result.jacobian[1, 1] / 1e-5)
+    np.testing.assert_allclose(stacked[5 + 4], result.jacobian[1, 4] / 4e-5)
+
+
+def test_parameter_names_follow_the_flat_order(model):
+    params = model.nominal_parameters()
+    flat, unflatten = jaxcal.flatten_parameters(params)
+    names = jaxcal.parameter_names(params)
+    assert len(names) == flat.shape[0] == len(set(names))
+    assert len(jaxcal.parameter_units(params)) == flat.shape[0]
+    # Bumping the entry called e.g. "link_length[1]" changes exactly that field entry.
+    index = next(i for i, n in enumerate(names) if "link_length" in n)
+    bumped = unflatten(flat.at[index].add(1.0))
+    field = names[index].split("[")[0]
+    difference = jnp.asarray(getattr(bumped, field)) - jnp.asarray(getattr(params, field))
+    assert int(jnp.sum(difference != 0)) == 1
+    assert float(jnp.sum(difference)) == pytest.approx(1.0, abs=1e-15)
+
+
+def test_jacobian_rejects_a_single_pose_without_batch_axis():
+    manipulator = jaxcal.ThreePRS()
+    with pytest.raises(jaxcal.JaxcalInputError, match=r"batch of shape \(N, 3\)"):
+        jaxcal.identification_jacobian(
+            manipulator, manipulator.nominal_parameters(), jnp.zeros(3), jaxcal.Measurement()
+        )
