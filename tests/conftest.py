@@ -1,10 +1,20 @@
 """Shared fixtures: the two models, their nominal parameters, and random parameter errors."""
 
+import os
+
 import jax
 import jax.numpy as jnp
 import pytest
 
 import jaxcal
+
+# Reuse compiled XLA programs across test runs (compilation dominates the suite's time; the
+# cache is keyed by the program, so it cannot change a result).
+jax.config.update(
+    "jax_compilation_cache_dir",
+    os.environ.get("JAXCAL_TEST_CACHE", os.path.expanduser("~/.cache/jaxcal/xla-tests")),
+)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
 
 MODEL_NAMES = ("3prs", "ru-pus-prs")
 

@@ -39,14 +39,24 @@ def test_identification_jacobian_matches_central_differences(name, dof):
     np.testing.assert_allclose(result.prediction, predicted(flat), atol=1e-15)
 
 
-def test_identification_jacobian_jit_equals_eager_and_vmap_equals_loop(model):
+def test_identification_jacobian_jit_equals_eager():
+    # One model: eager execution of a jacfwd through Newton is slow, and the kinematics'
+    # jit-against-eager check covers both models.
+    manipulator = jaxcal.ThreePRS()
+    params = manipulator.nominal_parameters()
+    measurement = jaxcal.Measurement(dof=5)
+    q = _poses(manipulator, params, 1, 13)
+    jitted = jaxcal.identification_jacobian(manipulator, params, q, measurement)
+    with jax.disable_jit():
+        eager = jaxcal.identification_jacobian(manipulator, params, q, measurement)
+    np.testing.assert_allclose(eager.jacobian, jitted.jacobian, atol=1e-12)
+
+
+def test_identification_jacobian_vmap_equals_loop(model):
     params = model.nominal_parameters()
     measurement = jaxcal.Measurement(dof=5)
     q = _poses(model, params, 2, 13)
     batched = jaxcal.identification_jacobian(model, params, q, measurement)
-    with jax.disable_jit():
-        eager = jaxcal.identification_jacobian(model, params, q[:1], measurement)
-    np.testing.assert_allclose(eager.jacobian[0], batched.jacobian[0], atol=1e-12)
     for k in range(q.shape[0]):
         single = jaxcal.identification_jacobian(model, params, q[k : k + 1], measurement)
         np.testing.assert_allclose(single.jacobian[0], batched.jacobian[k], atol=1e-14)
