@@ -5,7 +5,31 @@ micrometres over metres. Units everywhere: metres and radians.
 """
 
 from . import _config  # noqa: F401  (float64 before anything else touches JAX)
+from ._calibration import (
+    DEFAULT_RIDGE_GRID,
+    METHODS,
+    CalibrationResult,
+    calibrate,
+    choose_parameter,
+    compare_rules,
+    default_grid,
+    make_solver,
+    resolve_base,
+    sweep,
+)
 from ._errors import JaxcalInputError
+from ._evaluation import OutputErrors, output_errors
+from ._identification import (
+    CONVERGED,
+    DIVERGED,
+    KINEMATICS_FAILED,
+    MAX_ITERATIONS,
+    STATUS_NAMES,
+    IdentificationResult,
+    base_parameter_indices,
+    identify,
+    status_names,
+)
 from ._identifiability import RANK_RTOL, IdentifiabilityReport, identifiability
 from ._jacobian import IdentificationJacobian, identification_jacobian, predict_measurements
 from ._kinematics import (
@@ -31,6 +55,15 @@ from ._manipulator import (
     parameters_as_dict,
 )
 from ._measurement import Measurement
+from ._parameter_choice import RULES
+from ._simulation import (
+    ANGLE_ERROR,
+    LENGTH_ERROR,
+    CalibrationData,
+    perturb_parameters,
+    simulate_measurements,
+)
+from ._solvers import AbstractSolver, LeastSquares, LinearStep, Ridge, TruncatedSVD
 from ._root import NewtonOptions, newton_root
 from ._rotation import angles_from_rotation, rotation_from_angles
 from .models import MODELS, SolarTracker, ThreePRS, get_model
@@ -38,6 +71,38 @@ from .models import MODELS, SolarTracker, ThreePRS, get_model
 __version__ = "0.1.0"
 
 __all__ = [
+    "ANGLE_ERROR",
+    "CONVERGED",
+    "DEFAULT_RIDGE_GRID",
+    "DIVERGED",
+    "KINEMATICS_FAILED",
+    "LENGTH_ERROR",
+    "MAX_ITERATIONS",
+    "METHODS",
+    "RULES",
+    "STATUS_NAMES",
+    "AbstractSolver",
+    "CalibrationData",
+    "CalibrationResult",
+    "IdentificationResult",
+    "LeastSquares",
+    "LinearStep",
+    "OutputErrors",
+    "Ridge",
+    "TruncatedSVD",
+    "base_parameter_indices",
+    "calibrate",
+    "choose_parameter",
+    "compare_rules",
+    "default_grid",
+    "identify",
+    "make_solver",
+    "output_errors",
+    "perturb_parameters",
+    "resolve_base",
+    "simulate_measurements",
+    "status_names",
+    "sweep",
     "MODELS",
     "POSE_COMPONENT_NAMES",
     "POSE_COMPONENT_UNITS",

@@ -9,6 +9,7 @@ differentiated Newton solve, and vmapped over poses.
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 
 from ._errors import JaxcalInputError
 from ._kinematics import check_batch_shape, forward_kinematics
@@ -21,8 +22,8 @@ class IdentificationJacobian(eqx.Module):
 
     **Fields:**
 
-    - `jacobian`: (N, dof, n_params) derivative of each measured component (m or rad) with
-      respect to each flat parameter (m or rad).
+    - `jacobian`: (N, dof, n_columns) derivative of each measured component (m or rad) with
+      respect to each flat parameter (m or rad) asked for (all by default).
     - `prediction`: (N, dof) measured components the model predicts, m and rad.
     - `converged`: (N,) whether forward kinematics converged at each pose.
     """
@@ -70,22 +71,26 @@ def identification_jacobian(
     params: AbstractParameters,
     actuators,
     measurement: Measurement,
+    columns: tuple = None,
 ) -> IdentificationJacobian:
     """Identification Jacobian at actuator inputs ``actuators`` (N, n_actuators), m.
 
     Differentiates with respect to the flat vector of ``params`` (see
-    :func:`jaxcal.parameter_names` for its order). Jit- and vmap-compatible.
+    :func:`jaxcal.parameter_names` for its order), or only with respect to its entries
+    ``columns`` (a tuple of flat indices, for example a base parameter set), which costs one
+    forward pass per column. Jit- and vmap-compatible.
     """
     actuators = _check_actuator_batch(manipulator, actuators)
     flat, unflatten = flatten_parameters(params)
+    index = jnp.arange(flat.shape[0]) if columns is None else jnp.asarray(columns)
 
-    def measured(p, q):
-        fk = forward_kinematics(manipulator, unflatten(p), q)
+    def measured(selected, q):
+        fk = forward_kinematics(manipulator, unflatten(flat.at[index].set(selected)), q)
         prediction = measurement.measure(fk.pose)
         return prediction, (prediction, fk.converged)
 
     def one(q):
-        jac, (prediction, converged) = jax.jacfwd(measured, has_aux=True)(flat, q)
+        jac, (prediction, converged) = jax.jacfwd(measured, has_aux=True)(flat[index], q)
         return jac, prediction, converged
 
     jac, prediction, converged = jax.vmap(one)(actuators)

@@ -3,7 +3,6 @@
 import os
 
 import jax
-import jax.numpy as jnp
 import pytest
 
 import jaxcal
@@ -19,12 +18,9 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
 MODEL_NAMES = ("3prs", "ru-pus-prs")
 
 
-def perturbed_parameters(params, key, length_error=1e-4, angle_error=1e-3):
-    """Nominal parameters plus Gaussian errors: ``length_error`` m and ``angle_error`` rad (std)."""
-    flat, unflatten = jaxcal.flatten_parameters(params)
-    units = jaxcal.parameter_units(params)
-    scale = jnp.array([length_error if u == "m" else angle_error for u in units])
-    return unflatten(flat + scale * jax.random.normal(key, flat.shape))
+def perturbed_parameters(params, key):
+    """Nominal parameters plus the default simulated errors (0.1 mm, 1 mrad std)."""
+    return jaxcal.perturb_parameters(params, key)
 
 
 @pytest.fixture(params=MODEL_NAMES)

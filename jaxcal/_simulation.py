@@ -1,0 +1,91 @@
+"""Simulated "real" manipulators and their measurements, for tests, studies and the CLI.
+
+A real manipulator is the nominal one plus independent Gaussian errors on every complete
+geometric parameter: standard deviation ``length_error`` (default 0.1 mm) on lengths and
+positions, ``angle_error`` (default 1 mrad) on angles. Its measurements are taken at poses
+sampled uniformly over the output range: the controller commands the actuator inputs that the
+*nominal* model's inverse kinematics gives for each sampled target, the real machine moves to
+its own forward kinematics of those inputs, and the instrument adds Gaussian noise with the
+measurement model's standard deviations (default 5 um and 2e-5 rad).
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ._jacobian import predict_measurements
+from ._kinematics import inverse_kinematics, sample_tasks
+from ._manipulator import AbstractManipulator, AbstractParameters, flatten_parameters, parameter_units
+from ._measurement import Measurement
+
+#: Default standard deviation of length / position errors, m.
+LENGTH_ERROR = 1e-4
+#: Default standard deviation of angle errors, rad.
+ANGLE_ERROR = 1e-3
+
+
+class CalibrationData(eqx.Module):
+    """Measurements for identification.
+
+    **Fields:**
+
+    - `actuators`: (N, n_actuators) commanded actuator inputs, m.
+    - `measured`: (N, dof) measured components, m and rad (see :class:`jaxcal.Measurement`).
+    - `row_weights`: (N,) relative weight of each pose (1 by default), multiplying the
+      measurement model's ``1 / std`` weights.
+    """
+
+    actuators: jax.Array
+    measured: jax.Array
+    row_weights: jax.Array
+
+    def __init__(self, actuators, measured, row_weights=None):
+        self.actuators = jnp.asarray(actuators, dtype=jnp.float64)
+        self.measured = jnp.asarray(measured, dtype=jnp.float64)
+        self.row_weights = (
+            jnp.ones(self.actuators.shape[0])
+            if row_weights is None
+            else jnp.asarray(row_weights, dtype=jnp.float64)
+        )
+
+    @property
+    def n_poses(self) -> int:
+        return self.actuators.shape[0]
+
+    def subset(self, index):
+        """The poses ``index`` (an integer array) as a new :class:`CalibrationData`."""
+        return CalibrationData(self.actuators[index], self.measured[index], self.row_weights[index])
+
+
+def perturb_parameters(
+    params: AbstractParameters, key, length_error=LENGTH_ERROR, angle_error=ANGLE_ERROR
+) -> AbstractParameters:
+    """``params`` plus Gaussian errors on every entry (std ``length_error`` m, ``angle_error`` rad)."""
+    flat, unflatten = flatten_parameters(params)
+    scale = jnp.array([length_error if u == "m" else angle_error for u in parameter_units(params)])
+    return unflatten(flat + scale * jax.random.normal(key, flat.shape, dtype=flat.dtype))
+
+
+def simulate_measurements(
+    manipulator: AbstractManipulator,
+    true_params: AbstractParameters,
+    measurement: Measurement,
+    key,
+    n_poses: int,
+    noise: bool = True,
+):
+    """``(data, converged)``: simulated :class:`CalibrationData` of the real machine
+    ``true_params`` at ``n_poses`` random poses, and whether every pose worked (bool scalar).
+
+    ``key`` is split into one key for the poses and one for the noise. Jit- and vmap-compatible
+    (vmap over ``key`` and ``true_params`` for Monte Carlo).
+    """
+    pose_key, noise_key = jax.random.split(key)
+    tasks = sample_tasks(manipulator, pose_key, n_poses)
+    ik = inverse_kinematics(manipulator, manipulator.nominal_parameters(), tasks)
+    measured, fk_ok = predict_measurements(manipulator, true_params, ik.actuators, measurement)
+    if noise:
+        std = measurement.standard_deviations
+        measured = measured + std * jax.random.normal(noise_key, measured.shape, dtype=measured.dtype)
+    converged = jnp.all(ik.converged & ik.within_stroke & fk_ok)
+    return CalibrationData(ik.actuators, measured), converged

@@ -1,0 +1,127 @@
+"""Monte Carlo over error and noise realisations, vmapped over the trials (and sharded).
+
+Each trial draws a new real machine and new measurements, identifies it by LS, and by RE and
+TSVD with the parameter chosen by GCV (on the problem linearised at a pilot TSVD
+identification at the structural rank, as :func:`jaxcal.choose_parameter` does), and evaluates
+the output errors. Each stage is one compiled call vmapped over all trials, so the compiled
+programs are those of a single identification; where several devices are present the trial
+axis is sharded over them with ``jax.sharding`` (padded to a multiple of the device count).
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from .._calibration import _linearised_choice, make_solver, resolve_base
+from .._evaluation import output_errors
+from .._identification import identify
+from .._measurement import Measurement
+from .._simulation import perturb_parameters, simulate_measurements
+from .._solvers import TruncatedSVD
+
+METHODS = ("ls", "re", "tsvd")
+
+
+def _shard(keys):
+    devices = jax.devices()
+    if len(devices) == 1:
+        return keys
+    padded = -(-keys.shape[0] // len(devices)) * len(devices)
+    keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], padded - keys.shape[0], axis=0)])
+    mesh = Mesh(np.array(devices), ("trials",))
+    return jax.device_put(keys, NamedSharding(mesh, PartitionSpec("trials")))
+
+
+@eqx.filter_jit
+def _simulate(manipulator, measurement, settings_tuple, keys):
+    n_poses, length_error, angle_error = settings_tuple
+
+    def one(key):
+        error_key, data_key = jax.random.split(key)
+        true = perturb_parameters(manipulator.nominal_parameters(), error_key, length_error, angle_error)
+        data, ok = simulate_measurements(manipulator, true, measurement, data_key, n_poses)
+        return true, data, ok
+
+    return jax.vmap(one)(keys)
+
+
+@eqx.filter_jit
+def _identify_all(manipulator, measurement, data, solvers, base, max_iterations):
+    return jax.vmap(
+        lambda d, s: identify(manipulator, measurement, d, s, base, max_iterations=max_iterations)
+    )(data, solvers)
+
+
+@eqx.filter_jit
+def _gcv_values(manipulator, measurement, data, references, method, grid, base):
+    def one(d, reference):
+        choice = _linearised_choice(manipulator, measurement, d, method, grid, base, reference)
+        return grid[choice["gcv"]]
+
+    return jax.vmap(one)(data, references)
+
+
+@eqx.filter_jit
+def _max_errors(manipulator, params, true, targets):
+    def one(p, t):
+        errors = output_errors(manipulator, p, t, targets)
+        return errors.position_error.max(), errors.orientation_error.max()
+
+    return jax.vmap(one)(params, true)
+
+
+def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets, shard: bool = True) -> dict:
+    """Output errors over ``trials`` realisations: ``{name: (trials,) array}`` (m, rad)."""
+    measurement = Measurement(
+        dof=dof,
+        position_std=settings.position_std,
+        orientation_std=settings.orientation_std,
+        tool_point=manipulator.measurement_point,
+    )
+    base = resolve_base(manipulator, measurement, "complete")
+    pilot_rank = len(resolve_base(manipulator, measurement, "measured"))
+    keys = jax.random.split(key, trials)
+    keys = _shard(keys) if shard else keys
+    count = keys.shape[0]
+    true, data, ok = _simulate(
+        manipulator, measurement, (settings.n_poses, settings.length_error, settings.angle_error), keys
+    )
+    nominal = manipulator.nominal_parameters()
+    stacked_nominal = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), nominal)
+    before, _ = _max_errors(manipulator, stacked_nominal, true, targets)
+    out = {"before": before, "simulation_ok": ok}
+    tsvd = lambda k: TruncatedSVD(jnp.full(count, k) if jnp.ndim(k) == 0 else k)  # noqa: E731
+    pilot = _identify_all(manipulator, measurement, data, tsvd(pilot_rank), base, settings.max_iterations)
+    references = jax.tree_util.tree_map(
+        lambda a, b: jnp.where(pilot.diverged.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
+        stacked_nominal, pilot.params,
+    )
+    grids = {"re": jnp.logspace(-14.0, 2.0, settings.ridge_grid_size), "tsvd": jnp.arange(1, len(base) + 1)}
+    for method in METHODS:
+        if method == "ls":
+            solvers = jax.vmap(lambda _: make_solver("ls"))(jnp.arange(count))
+        else:
+            values = _gcv_values(manipulator, measurement, data, references, method, grids[method], base)
+            solvers = make_solver(method, values)
+        result = _identify_all(manipulator, measurement, data, solvers, base, settings.max_iterations)
+        position, orientation = _max_errors(manipulator, result.params, true, targets)
+        out[method] = jnp.where(result.diverged, jnp.inf, position)
+        out[f"{method}_orientation"] = jnp.where(result.diverged, jnp.inf, orientation)
+        out[f"{method}_converged"] = result.converged
+    return {name: np.asarray(value)[:trials] for name, value in out.items()}
+
+
+def summarise(samples: dict) -> dict:
+    """Median and 90th percentile of the maximum position error, per method (m)."""
+    summary = {}
+    for name in ("before", *METHODS):
+        values = samples[name]
+        finite = values[np.isfinite(values)]
+        summary[name] = {
+            "median_m": float(np.median(values)),
+            "p90_m": float(np.percentile(values, 90)),
+            "failed_trials": int(values.size - finite.size),
+        }
+    return summary

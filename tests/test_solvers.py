@@ -1,0 +1,71 @@
+"""The linear steps against their textbook formulas on random problems."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxcal
+
+
+@pytest.fixture(scope="module")
+def problem():
+    key_j, key_r = jax.random.split(jax.random.PRNGKey(0))
+    jacobian = jax.random.normal(key_j, (40, 6)) * jnp.array([1.0, 1.0, 0.5, 0.1, 1e-2, 1e-3])
+    residual = jax.random.normal(key_r, (40,))
+    return jacobian, residual
+
+
+def test_least_squares_is_the_normal_equation_solution(problem):
+    jacobian, residual = problem
+    step = jaxcal.LeastSquares().solve(jacobian, residual)
+    expected, *_ = np.linalg.lstsq(np.asarray(jacobian), np.asarray(residual), rcond=None)
+    np.testing.assert_allclose(step.step, expected, rtol=1e-9)
+    np.testing.assert_allclose(step.filter_factors, 1.0)
+    s = np.linalg.svd(np.asarray(jacobian), compute_uv=False)
+    np.testing.assert_allclose(step.condition_number, s[0] / s[-1], rtol=1e-10)
+
+
+@pytest.mark.parametrize("mu", [0.0, 1e-4, 1e-1, 10.0])
+def test_ridge_is_tikhonov(problem, mu):
+    jacobian, residual = problem
+    j, r = np.asarray(jacobian), np.asarray(residual)
+    expected = np.linalg.solve(j.T @ j + mu * np.eye(6), j.T @ r)
+    step = jaxcal.Ridge(mu).solve(jacobian, residual)
+    np.testing.assert_allclose(step.step, expected, rtol=1e-8)
+    # With a deviation x already accumulated, the step minimises |J dp - r|^2 + mu |x + dp|^2.
+    x = np.linspace(-1.0, 1.0, 6)
+    expected = np.linalg.solve(j.T @ j + mu * np.eye(6), j.T @ r - mu * x)
+    np.testing.assert_allclose(jaxcal.Ridge(mu).solve(jacobian, residual, x).step, expected, rtol=1e-8, atol=1e-12)
+
+
+@pytest.mark.parametrize("k", [1, 3, 6])
+def test_tsvd_keeps_the_k_largest_singular_values(problem, k):
+    jacobian, residual = problem
+    u, s, vt = np.linalg.svd(np.asarray(jacobian), full_matrices=False)
+    truncated = (vt[:k].T / s[:k]) @ u[:, :k].T
+    step = jaxcal.TruncatedSVD(k).solve(jacobian, residual)
+    np.testing.assert_allclose(step.step, truncated @ np.asarray(residual), rtol=1e-9, atol=1e-12)
+    assert float(step.effective_rank) == k
+    # Discarded directions are held at their starting values: the step removes the deviation.
+    x = np.linspace(-1.0, 1.0, 6)
+    with_deviation = jaxcal.TruncatedSVD(k).solve(jacobian, residual, x).step
+    after = x + np.asarray(with_deviation)
+    np.testing.assert_allclose(vt[k:] @ after, 0.0, atol=1e-12)
+
+
+def test_solvers_vmap_over_their_parameters(problem):
+    jacobian, residual = problem
+    mus = jnp.array([1e-3, 1e-2, 1e-1])
+    batched = jax.vmap(lambda solver: solver.solve(jacobian, residual).step)(jaxcal.Ridge(mus))
+    for i, mu in enumerate(mus):
+        np.testing.assert_allclose(batched[i], jaxcal.Ridge(mu).solve(jacobian, residual).step, rtol=1e-12)
+
+
+def test_least_squares_fails_visibly_on_a_rank_deficient_matrix(problem):
+    jacobian, residual = problem
+    deficient = jacobian.at[:, 5].set(jacobian[:, 0])
+    step = jaxcal.LeastSquares().solve(deficient, residual)
+    assert float(step.condition_number) > 1e12
+    tsvd = jaxcal.TruncatedSVD(5).solve(deficient, residual)
+    assert float(jnp.max(jnp.abs(tsvd.step))) < 1e3

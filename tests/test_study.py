@@ -1,0 +1,96 @@
+"""jaxcal reproduce --quick, the Monte Carlo (sharded against unsharded), and the notebook."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import nbformat
+import numpy as np
+import pytest
+from nbclient import NotebookClient
+
+from jaxcal.cli import main
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def reproduction(tmp_path_factory):
+    directory = tmp_path_factory.mktemp("reproduction")
+    assert main(["reproduce", "--quick", "--out", str(directory), "--json"]) == 0
+    return directory
+
+
+def test_reproduce_writes_tables_figures_and_report(reproduction):
+    names = set(os.listdir(reproduction))
+    for model in ("3prs", "ru-pus-prs"):
+        for stem in ("error_vs_mu", "error_vs_k", "iterations", "singular_values"):
+            path = reproduction / f"fig_{model}_{stem}.png"
+            assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"table1_{model}_nominal_parameters.csv" in names
+        assert f"table3_{model}_output_range.csv" in names
+        for dof in (6, 5):
+            assert f"table5_{model}_{dof}dof_identified_parameters.csv" in names
+    with open(reproduction / "table7_output_errors.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 2 * 2 * 3  # models x DOF x methods
+    report = (reproduction / "report.md").read_text()
+    assert "## Findings of the reference study, checked" in report
+    assert "fig_3prs_error_vs_mu.png" in report
+
+
+def test_reproduce_summary_agrees_with_its_tables(reproduction):
+    summary = json.loads((reproduction / "summary.json").read_text())
+    with open(reproduction / "table7_output_errors.csv") as handle:
+        rows = {(r["model"], int(r["dof"]), r["method"]): r for r in csv.DictReader(handle)}
+    for case in summary["cases"]:
+        for method in ("ls", "re", "tsvd"):
+            row = rows[(case["model"], case["dof"], method.upper())]
+            after = case["after"][method]["max_position_error_m"] * 1e6
+            assert float(row["max pos after (um)"]) == pytest.approx(after, rel=1e-3)
+        # RE and TSVD under both measurements cut the error by 90 % in this run too.
+        for method in ("re", "tsvd"):
+            assert case["after"][method]["max_position_error_m"] < 0.1 * case["before"]["max_position_error_m"]
+
+
+_MONTE_CARLO = textwrap.dedent(
+    """
+    import json, sys
+    import jax, numpy as np
+    import jaxcal
+    from jaxcal.study import StudySettings, monte_carlo
+    settings = StudySettings(n_poses=16, ridge_grid_size=6, max_iterations=8)
+    robot = jaxcal.get_model("3prs")
+    out = monte_carlo(robot, 5, settings, 5, jax.random.PRNGKey(3), jaxcal.task_grid(robot, 2))
+    json.dump({"devices": jax.device_count(),
+               **{k: np.asarray(v, float).tolist() for k, v in out.items()}}, sys.stdout)
+    """
+)
+
+
+def _monte_carlo(devices):
+    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
+    result = subprocess.run([sys.executable, "-c", _MONTE_CARLO], capture_output=True, text=True,
+                            env=env, cwd=ROOT, check=True)
+    return json.loads(result.stdout)
+
+
+def test_monte_carlo_sharded_over_four_devices_equals_one_device():
+    one, four = _monte_carlo(1), _monte_carlo(4)
+    assert (one["devices"], four["devices"]) == (1, 4)
+    for name in ("before", "ls", "re", "tsvd", "re_converged", "tsvd_converged"):
+        assert len(one[name]) == 5
+        np.testing.assert_allclose(four[name], one[name], rtol=1e-9, atol=1e-15)
+
+
+def test_notebook_runs(tmp_path):
+    notebook = nbformat.read(os.path.join(ROOT, "notebooks", "reproduce.ipynb"), as_version=4)
+    os.environ["JAXCAL_NOTEBOOK_QUICK"] = "1"
+    NotebookClient(notebook, timeout=600, kernel_name="python3",
+                   resources={"metadata": {"path": str(tmp_path)}}).execute()
+    outputs = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.get("outputs", [])]
+    assert not [o for o in outputs if o.output_type == "error"]
+    assert any(o.output_type == "display_data" and "image/png" in o.get("data", {}) for o in outputs)
