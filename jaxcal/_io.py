@@ -65,10 +65,8 @@ def _split_unit(column: str):
     return name, None
 
 
-def read_measurements(path: str, manipulator) -> MeasurementFile:
-    """Read and validate a measurement CSV for ``manipulator`` (see the module docstring)."""
-    from .models import MODELS
-
+def _parse_csv(path: str):
+    """``(metadata, header_line, columns [(name, unit)], data_rows [(line, cells)])``."""
     try:
         with open(path, newline="") as handle:
             text = handle.read()
@@ -88,18 +86,73 @@ def read_measurements(path: str, manipulator) -> MeasurementFile:
     if not rows:
         raise JaxcalInputError(f"{path}: the file is empty (no header, no rows)")
     header_line, header = rows[0]
-    data_rows = rows[1:]
-
-    if "model" in metadata and metadata["model"] != manipulator.name:
-        raise JaxcalInputError(
-            f"{path}: the file is for model {metadata['model']!r} (its '# model:' line), "
-            f"not {manipulator.name!r}"
-        )
     columns = [_split_unit(c) for c in header]
     names = [n for n, _ in columns]
     for i, name in enumerate(names):
         if names.index(name) != i:
             raise JaxcalInputError(f"{path}: column {name!r} appears twice in the header")
+    return metadata, header_line, columns, rows[1:]
+
+
+def _unit_scales(path: str, columns) -> list:
+    """SI conversion factor of each column (angles: rad/deg, weight: none, else m/mm)."""
+    scales = []
+    for name, unit in columns:
+        if name in ("alpha", "beta", "gamma"):
+            table = _ANGLE_UNITS
+        elif name == "weight":
+            table = {}
+        else:
+            table = _LENGTH_UNITS
+        if unit is None:
+            scales.append(1.0)
+        elif unit in table:
+            scales.append(table[unit])
+        else:
+            allowed = " or ".join(f"[{u}]" for u in table) or "no unit"
+            raise JaxcalInputError(f"{path}: column {name!r} has unit [{unit}]; use {allowed}")
+    return scales
+
+
+def _numeric_rows(path: str, columns, data_rows, scales):
+    """(N, n_columns) values in SI units; ragged rows, non-numbers and NaN/inf are refused."""
+    names = [n for n, _ in columns]
+    if not data_rows:
+        raise JaxcalInputError(f"{path}: the header has no rows of data under it")
+    values = np.empty((len(data_rows), len(columns)))
+    for r, (line_number, row) in enumerate(data_rows, start=1):
+        if len(row) != len(columns):
+            raise JaxcalInputError(
+                f"{path}: row {r} (line {line_number}) has {len(row)} cells, the header has {len(columns)}"
+            )
+        for c, cell in enumerate(row):
+            try:
+                value = float(cell)
+            except ValueError:
+                raise JaxcalInputError(
+                    f"{path}: row {r} (line {line_number}), column {names[c]!r}: "
+                    f"{cell.strip()!r} is not a number"
+                ) from None
+            if not math.isfinite(value):
+                raise JaxcalInputError(
+                    f"{path}: row {r} (line {line_number}), column {names[c]!r}: "
+                    f"{cell.strip()} is not a finite number"
+                )
+            values[r - 1, c] = value * scales[c]
+    return values
+
+
+def read_measurements(path: str, manipulator) -> MeasurementFile:
+    """Read and validate a measurement CSV for ``manipulator`` (see the module docstring)."""
+    from .models import MODELS
+
+    metadata, header_line, columns, data_rows = _parse_csv(path)
+    if "model" in metadata and metadata["model"] != manipulator.name:
+        raise JaxcalInputError(
+            f"{path}: the file is for model {metadata['model']!r} (its '# model:' line), "
+            f"not {manipulator.name!r}"
+        )
+    names = [n for n, _ in columns]
     actuator_names = list(manipulator.actuator_names)
     for other_name, other in MODELS.items():
         if other_name != manipulator.name and set(other.actuator_names) <= set(names) and not (
@@ -130,45 +183,7 @@ def read_measurements(path: str, manipulator) -> MeasurementFile:
             f"{path}: pose columns {list(components)} are no measurement jaxcal knows; use "
             "x,y,z (3-DOF), x,y,z,alpha,beta (5-DOF) or x,y,z,alpha,beta,gamma (6-DOF)"
         )
-    scales = []
-    for name, unit in columns:
-        if name in ("alpha", "beta", "gamma"):
-            table, kind = _ANGLE_UNITS, "angle"
-        elif name == "weight":
-            table, kind = {"": 1.0}, "weight"
-        else:
-            table, kind = _LENGTH_UNITS, "length"
-        unit = "" if unit is None and kind == "weight" else unit
-        if unit is None:
-            scales.append(1.0)
-        elif unit in table:
-            scales.append(table[unit])
-        else:
-            allowed = "no unit" if kind == "weight" else " or ".join(f"[{u}]" for u in table)
-            raise JaxcalInputError(f"{path}: column {name!r} has unit [{unit}]; use {allowed}")
-
-    if not data_rows:
-        raise JaxcalInputError(f"{path}: the header has no rows of data under it")
-    values = np.empty((len(data_rows), len(columns)))
-    for r, (line_number, row) in enumerate(data_rows, start=1):
-        if len(row) != len(columns):
-            raise JaxcalInputError(
-                f"{path}: row {r} (line {line_number}) has {len(row)} cells, the header has {len(columns)}"
-            )
-        for c, cell in enumerate(row):
-            try:
-                value = float(cell)
-            except ValueError:
-                raise JaxcalInputError(
-                    f"{path}: row {r} (line {line_number}), column {names[c]!r}: "
-                    f"{cell.strip()!r} is not a number"
-                ) from None
-            if not math.isfinite(value):
-                raise JaxcalInputError(
-                    f"{path}: row {r} (line {line_number}), column {names[c]!r}: "
-                    f"{cell.strip()} is not a finite number"
-                )
-            values[r - 1, c] = value * scales[c]
+    values = _numeric_rows(path, columns, data_rows, _unit_scales(path, columns))
     seen = {}
     for r, row in enumerate(values, start=1):
         key = row.tobytes()
@@ -193,6 +208,22 @@ def read_measurements(path: str, manipulator) -> MeasurementFile:
         raise JaxcalInputError(f"{path}: row {r + 1} (line {data_rows[r][0]}): weight must be positive")
     measured = values[:, [names.index(n) for n in components]]
     return MeasurementFile(path, actuators, measured, weights, _DOF_BY_COMPONENTS[components], metadata)
+
+
+def read_targets(path: str, manipulator):
+    """Target task coordinates (N, n_task) in SI units from a CSV whose columns are the model's
+    task coordinates (``z[mm],alpha[deg],beta[deg]`` for the 3-PRS, ``alpha,beta`` for the
+    tracker), in any order, units as in measurement files."""
+    _, header_line, columns, data_rows = _parse_csv(path)
+    names = [n for n, _ in columns]
+    wanted = list(manipulator.task_names)
+    if sorted(names) != sorted(wanted):
+        raise JaxcalInputError(
+            f"{path}: target columns must be the task coordinates {wanted} of model "
+            f"{manipulator.name!r}, got {names} (line {header_line})"
+        )
+    values = _numeric_rows(path, columns, data_rows, _unit_scales(path, columns))
+    return values[:, [names.index(n) for n in wanted]]
 
 
 def measurement_csv(manipulator, measurement, actuators, measured, extra_metadata=None) -> str:

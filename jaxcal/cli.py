@@ -294,6 +294,9 @@ def _cmd_calibrate(args) -> None:
         "residual_history": np.asarray(identification.residual_history)[: iterations + 1].tolist(),
         "step_history": np.asarray(identification.step_history)[:iterations].tolist(),
     }
+    from ._uncertainty import parameter_uncertainty
+
+    uncertainty = parameter_uncertainty(manipulator, measurement, data, identification, result.base_indices)
     payload = {
         "model": manipulator.name,
         "measurements": args.measurements,
@@ -305,6 +308,7 @@ def _cmd_calibrate(args) -> None:
         "base": args.base,
         "identified": [names[i] for i in result.base_indices],
         "diagnostics": diagnostics,
+        "uncertainty": uncertainty,
         "units": dict(zip(names, jaxcal.parameter_units(identification.params))),
     }
     # Only a converged identification hands out parameters to use; otherwise the last
@@ -377,6 +381,56 @@ def _cmd_reproduce(args) -> None:
     for finding in summary["findings"]:
         lines.append(f"- {finding['claim']}: {finding['verdict']}")
     _emit(args, summary, "\n".join(lines))
+
+
+def _cmd_compensate(args) -> None:
+    import io
+
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxcal
+    from ._io import read_parameters_json, read_targets, write_atomic
+
+    manipulator = jaxcal.get_model(args.model)
+    if not args.force and os.path.exists(args.out):
+        raise JaxcalInputError(f"{args.out} exists; pass --force to overwrite it")
+    params = read_parameters_json(args.params, manipulator)
+    targets = read_targets(args.targets, manipulator)
+    ik = jaxcal.inverse_kinematics(manipulator, params, jnp.asarray(targets))
+    reachable = np.asarray(ik.converged & ik.within_stroke)
+    lower, upper = (np.asarray(b) for b in manipulator.output_range_bounds)
+    in_range = np.all((targets >= lower - 1e-12) & (targets <= upper + 1e-12), axis=1)
+    out = io.StringIO()
+    out.write("# jaxcal actuator commands (SI units: m, rad)\n")
+    out.write(f"# model: {manipulator.name}\n# parameters: {args.params}\n# targets: {args.targets}\n")
+    out.write("# in_workspace: 1 if the calibrated model reaches the target inside the stroke; "
+              "commands are left empty where it does not\n")
+    header = [f"{n}[{u}]" for n, u in zip(manipulator.task_names, manipulator.task_units)]
+    header += [f"{n}[m]" for n in manipulator.actuator_names]
+    header += ["in_workspace", "in_output_range"]
+    header += [f"{n}[{u}]" for n, u in zip(jaxcal.POSE_COMPONENT_NAMES, jaxcal.POSE_COMPONENT_UNITS)]
+    out.write(",".join(header) + "\n")
+    for k in range(targets.shape[0]):
+        cells = [repr(float(v)) for v in targets[k]]
+        if reachable[k]:
+            cells += [repr(float(v)) for v in np.asarray(ik.actuators[k])]
+            tail = [repr(float(v)) for v in np.asarray(ik.pose[k])]
+        else:
+            cells += [""] * manipulator.n_actuators
+            tail = [""] * 6
+        cells += [str(int(reachable[k])), str(int(in_range[k]))] + tail
+        out.write(",".join(cells) + "\n")
+    write_atomic(args.out, out.getvalue(), args.force)
+    payload = {
+        "model": manipulator.name,
+        "targets": int(targets.shape[0]),
+        "in_workspace": int(reachable.sum()),
+        "outside_workspace_rows": [int(i) + 1 for i in np.flatnonzero(~reachable)],
+        "out": args.out,
+    }
+    _emit(args, payload, f"{int(reachable.sum())} of {targets.shape[0]} targets in the workspace; "
+          f"wrote {args.out}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -454,6 +508,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", required=True, help="result.json of jaxcal calibrate")
     p.add_argument("--truth", required=True, help="truth.json of jaxcal simulate")
     p.add_argument("--points-per-axis", type=int, default=7, help="target grid size per axis (7)")
+    p = command("compensate", "actuator commands that bring the calibrated machine to targets")
+    model_option(p)
+    p.add_argument("--params", required=True, help="result.json of jaxcal calibrate")
+    p.add_argument("--targets", required=True,
+                   help="CSV of target task coordinates, e.g. z[mm],alpha[deg],beta[deg]")
+    p.add_argument("--out", required=True, help="commands CSV to write")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+
     p = command("reproduce", "reproduce the reference study: tables, figures and report.md")
     p.add_argument("--out", default="reproduction", help="output directory (reproduction)")
     p.add_argument("--quick", action="store_true", help="a small run (tests, a first look)")
@@ -463,6 +525,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 _COMMANDS = {
     "reproduce": _cmd_reproduce,
+    "compensate": _cmd_compensate,
     "simulate": _cmd_simulate,
     "calibrate": _cmd_calibrate,
     "evaluate": _cmd_evaluate,

@@ -64,7 +64,7 @@ _MONTE_CARLO = textwrap.dedent(
     from jaxcal.study import StudySettings, monte_carlo
     settings = StudySettings(n_poses=16, ridge_grid_size=6, max_iterations=8)
     robot = jaxcal.get_model("3prs")
-    out = monte_carlo(robot, 5, settings, 5, jax.random.PRNGKey(3), jaxcal.task_grid(robot, 2))
+    out = monte_carlo(robot, 6, settings, 5, jax.random.PRNGKey(3), jaxcal.task_grid(robot, 2))
     json.dump({"devices": jax.device_count(),
                **{k: np.asarray(v, float).tolist() for k, v in out.items()}}, sys.stdout)
     """
@@ -79,9 +79,11 @@ def _monte_carlo(devices):
 
 
 def test_monte_carlo_sharded_over_four_devices_equals_one_device():
+    # 6-DOF, where every method is well posed: under 5-DOF, least squares amplifies rounding
+    # along its null space, so it would differ between any two batchings, sharded or not.
     one, four = _monte_carlo(1), _monte_carlo(4)
     assert (one["devices"], four["devices"]) == (1, 4)
-    for name in ("before", "ls", "re", "tsvd", "re_converged", "tsvd_converged"):
+    for name in ("before", "ls", "re", "tsvd", "ls_converged", "re_converged", "tsvd_converged"):
         assert len(one[name]) == 5
         np.testing.assert_allclose(four[name], one[name], rtol=1e-9, atol=1e-15)
 

@@ -4,15 +4,19 @@ Each trial draws a new real machine and new measurements, identifies it by LS, a
 TSVD with the parameter chosen by GCV (on the problem linearised at a pilot TSVD
 identification at the structural rank, as :func:`jaxcal.choose_parameter` does), and evaluates
 the output errors. Each stage is one compiled call vmapped over all trials, so the compiled
-programs are those of a single identification; where several devices are present the trial
-axis is sharded over them with ``jax.sharding`` (padded to a multiple of the device count).
+programs are those of a single identification. Where several devices are present the trial
+axis is sharded over them (padded to a multiple of the device count): each device gets one
+contiguous block of trials, placed with ``jax.sharding.SingleDeviceSharding``, and runs the
+vmapped stage on it; JAX dispatches the blocks asynchronously, so the devices work at the same
+time, and trials being independent, they never communicate. (An SPMD program over a
+``jax.sharding.Mesh``, by ``jit`` or ``shard_map``, was tried first: on the CPU backend with
+several host devices, the SVDs inside the identification's ``while_loop`` then deadlocked.)
 """
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jax.sharding import SingleDeviceSharding
 
 from .._calibration import _linearised_choice, make_solver, resolve_base
 from .._evaluation import output_errors
@@ -24,17 +28,34 @@ from .._solvers import TruncatedSVD
 METHODS = ("ls", "re", "tsvd")
 
 
-def _shard(keys):
+def _pad(keys):
+    """Keys padded to a multiple of the device count (the padding trials are dropped later)."""
+    devices = jax.device_count()
+    padded = -(-keys.shape[0] // devices) * devices
+    return jnp.concatenate([keys, jnp.repeat(keys[-1:], padded - keys.shape[0], axis=0)])
+
+
+def _over_trials(fn):
+    """``jax.vmap(fn)`` over the leading (trial) axis of every argument, one block per device."""
+    batched = jax.jit(jax.vmap(fn))
     devices = jax.devices()
     if len(devices) == 1:
-        return keys
-    padded = -(-keys.shape[0] // len(devices)) * len(devices)
-    keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], padded - keys.shape[0], axis=0)])
-    mesh = Mesh(np.array(devices), ("trials",))
-    return jax.device_put(keys, NamedSharding(mesh, PartitionSpec("trials")))
+        return batched
+
+    def sharded(*args):
+        count = jax.tree_util.tree_leaves(args)[0].shape[0]
+        size = count // len(devices)
+        blocks = [
+            batched(*jax.tree_util.tree_map(
+                lambda a: jax.device_put(a[i * size:(i + 1) * size], SingleDeviceSharding(device)), args))
+            for i, device in enumerate(devices)
+        ]
+        return jax.tree_util.tree_map(
+            lambda *parts: jnp.concatenate([jax.device_put(p, devices[0]) for p in parts]), *blocks)
+
+    return sharded
 
 
-@eqx.filter_jit
 def _simulate(manipulator, measurement, settings_tuple, keys):
     n_poses, length_error, angle_error = settings_tuple
 
@@ -44,35 +65,32 @@ def _simulate(manipulator, measurement, settings_tuple, keys):
         data, ok = simulate_measurements(manipulator, true, measurement, data_key, n_poses)
         return true, data, ok
 
-    return jax.vmap(one)(keys)
+    return _over_trials(one)(keys)
 
 
-@eqx.filter_jit
 def _identify_all(manipulator, measurement, data, solvers, base, max_iterations):
-    return jax.vmap(
+    return _over_trials(
         lambda d, s: identify(manipulator, measurement, d, s, base, max_iterations=max_iterations)
     )(data, solvers)
 
 
-@eqx.filter_jit
 def _gcv_values(manipulator, measurement, data, references, method, grid, base):
     def one(d, reference):
         choice = _linearised_choice(manipulator, measurement, d, method, grid, base, reference)
         return grid[choice["gcv"]]
 
-    return jax.vmap(one)(data, references)
+    return _over_trials(one)(data, references)
 
 
-@eqx.filter_jit
 def _max_errors(manipulator, params, true, targets):
     def one(p, t):
         errors = output_errors(manipulator, p, t, targets)
         return errors.position_error.max(), errors.orientation_error.max()
 
-    return jax.vmap(one)(params, true)
+    return _over_trials(one)(params, true)
 
 
-def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets, shard: bool = True) -> dict:
+def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets) -> dict:
     """Output errors over ``trials`` realisations: ``{name: (trials,) array}`` (m, rad)."""
     measurement = Measurement(
         dof=dof,
@@ -83,7 +101,7 @@ def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets, shar
     base = resolve_base(manipulator, measurement, "complete")
     pilot_rank = len(resolve_base(manipulator, measurement, "measured"))
     keys = jax.random.split(key, trials)
-    keys = _shard(keys) if shard else keys
+    keys = _pad(keys)
     count = keys.shape[0]
     true, data, ok = _simulate(
         manipulator, measurement, (settings.n_poses, settings.length_error, settings.angle_error), keys
@@ -101,7 +119,7 @@ def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets, shar
     grids = {"re": jnp.logspace(-14.0, 2.0, settings.ridge_grid_size), "tsvd": jnp.arange(1, len(base) + 1)}
     for method in METHODS:
         if method == "ls":
-            solvers = jax.vmap(lambda _: make_solver("ls"))(jnp.arange(count))
+            solvers = make_solver("ls")
         else:
             values = _gcv_values(manipulator, measurement, data, references, method, grids[method], base)
             solvers = make_solver(method, values)
