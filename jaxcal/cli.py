@@ -537,10 +537,14 @@ _COMMANDS = {
 
 
 def _enable_compilation_cache() -> None:
-    """Keep compiled XLA programs between runs (``JAXCAL_CACHE_DIR``; empty disables)."""
+    """Keep compiled XLA programs between runs in ``JAXCAL_CACHE_DIR``, if it is set.
+
+    Off by default: with jax 0.10.2 on the CPU, writing some of jaxcal's executables to JAX's
+    persistent cache crashed the process (a segmentation fault in the cache write).
+    """
     import jax
 
-    directory = os.environ.get("JAXCAL_CACHE_DIR", os.path.expanduser("~/.cache/jaxcal/xla"))
+    directory = os.environ.get("JAXCAL_CACHE_DIR", "")
     if directory:
         jax.config.update("jax_compilation_cache_dir", directory)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

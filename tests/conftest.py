@@ -2,19 +2,13 @@
 
 import os
 
-import jax
 import pytest
 
 import jaxcal
 
-# Reuse compiled XLA programs across test runs (compilation dominates the suite's time; the
-# cache is keyed by the program, so it cannot change a result).
-CACHE = os.environ.get("JAXCAL_TEST_CACHE", os.path.expanduser("~/.cache/jaxcal/xla-tests"))
-jax.config.update("jax_compilation_cache_dir", CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
-# The CLI (run in-process by the tests), subprocesses and notebook kernels use the same cache.
-os.environ["JAXCAL_CACHE_DIR"] = CACHE
-os.environ["JAX_COMPILATION_CACHE_DIR"] = CACHE
+# No persistent compilation cache: writing some of our executables to JAX's cache crashed
+# (a segmentation fault inside jax's compilation_cache.put_executable_and_time, jax 0.10.2, CPU).
+os.environ["JAXCAL_CACHE_DIR"] = ""
 
 MODEL_NAMES = ("3prs", "ru-pus-prs")
 

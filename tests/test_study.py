@@ -64,26 +64,35 @@ _MONTE_CARLO = textwrap.dedent(
     from jaxcal.study import StudySettings, monte_carlo
     settings = StudySettings(n_poses=16, ridge_grid_size=6, max_iterations=8)
     robot = jaxcal.get_model("3prs")
-    out = monte_carlo(robot, 6, settings, 5, jax.random.PRNGKey(3), jaxcal.task_grid(robot, 2))
+    out = monte_carlo(robot, 6, settings, 5, jax.random.PRNGKey(3), jaxcal.task_grid(robot, 2),
+                      methods=("tsvd",))
     json.dump({"devices": jax.device_count(),
                **{k: np.asarray(v, float).tolist() for k, v in out.items()}}, sys.stdout)
     """
 )
 
 
-def _monte_carlo(devices):
+def _start_monte_carlo(devices):
     env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
-    result = subprocess.run([sys.executable, "-c", _MONTE_CARLO], capture_output=True, text=True,
-                            env=env, cwd=ROOT, check=True)
-    return json.loads(result.stdout)
+    return subprocess.Popen([sys.executable, "-c", _MONTE_CARLO], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+
+
+def _result(process):
+    out, err = process.communicate(timeout=900)
+    assert process.returncode == 0, err
+    return json.loads(out)
 
 
 def test_monte_carlo_sharded_over_four_devices_equals_one_device():
-    # 6-DOF, where every method is well posed: under 5-DOF, least squares amplifies rounding
-    # along its null space, so it would differ between any two batchings, sharded or not.
-    one, four = _monte_carlo(1), _monte_carlo(4)
+    # Every stage (simulation, pilot identification, GCV choice, identification, evaluation)
+    # goes through the same per-device split; TSVD alone keeps the compile time of the test
+    # down. 6-DOF, where the problem is well posed: under 5-DOF, least squares amplifies
+    # rounding along its null space and would differ between any two batchings.
+    runs = [_start_monte_carlo(1), _start_monte_carlo(4)]
+    one, four = (_result(p) for p in runs)
     assert (one["devices"], four["devices"]) == (1, 4)
-    for name in ("before", "ls", "re", "tsvd", "ls_converged", "re_converged", "tsvd_converged"):
+    for name in ("before", "tsvd", "tsvd_converged", "tsvd_orientation"):
         assert len(one[name]) == 5
         np.testing.assert_allclose(four[name], one[name], rtol=1e-9, atol=1e-15)
 

@@ -13,6 +13,7 @@ time, and trials being independent, they never communicate. (An SPMD program ove
 several host devices, the SVDs inside the identification's ``while_loop`` then deadlocked.)
 """
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -35,27 +36,32 @@ def _pad(keys):
     return jnp.concatenate([keys, jnp.repeat(keys[-1:], padded - keys.shape[0], axis=0)])
 
 
-def _over_trials(fn):
-    """``jax.vmap(fn)`` over the leading (trial) axis of every argument, one block per device."""
-    batched = jax.jit(jax.vmap(fn))
+def _on_devices(stage, shared: tuple, batched: tuple):
+    """``stage(*shared, *batched)``: a compiled function batched over the leading axis of the
+    arrays in ``batched``, run with that axis split into one block per device (see the module
+    docstring). Arrays in ``shared`` go whole to every device."""
     devices = jax.devices()
     if len(devices) == 1:
-        return batched
+        return stage(*shared, *batched)
+    size = jax.tree_util.tree_leaves(batched)[0].shape[0] // len(devices)
 
-    def sharded(*args):
-        count = jax.tree_util.tree_leaves(args)[0].shape[0]
-        size = count // len(devices)
-        blocks = [
-            batched(*jax.tree_util.tree_map(
-                lambda a: jax.device_put(a[i * size:(i + 1) * size], SingleDeviceSharding(device)), args))
-            for i, device in enumerate(devices)
-        ]
-        return jax.tree_util.tree_map(
-            lambda *parts: jnp.concatenate([jax.device_put(p, devices[0]) for p in parts]), *blocks)
+    def to(device, tree, part=None):
+        def place(a):
+            if not eqx.is_array(a):
+                return a
+            return jax.device_put(a if part is None else a[part], SingleDeviceSharding(device))
 
-    return sharded
+        return jax.tree_util.tree_map(place, tree)
+
+    blocks = [
+        stage(*to(device, shared), *to(device, batched, slice(i * size, (i + 1) * size)))
+        for i, device in enumerate(devices)
+    ]
+    return jax.tree_util.tree_map(
+        lambda *parts: jnp.concatenate([jax.device_put(p, devices[0]) for p in parts]), *blocks)
 
 
+@eqx.filter_jit
 def _simulate(manipulator, measurement, settings_tuple, keys):
     n_poses, length_error, angle_error = settings_tuple
 
@@ -65,33 +71,37 @@ def _simulate(manipulator, measurement, settings_tuple, keys):
         data, ok = simulate_measurements(manipulator, true, measurement, data_key, n_poses)
         return true, data, ok
 
-    return _over_trials(one)(keys)
+    return jax.vmap(one)(keys)
 
 
-def _identify_all(manipulator, measurement, data, solvers, base, max_iterations):
-    return _over_trials(
+@eqx.filter_jit
+def _identify_all(manipulator, measurement, base, max_iterations, data, solvers):
+    return jax.vmap(
         lambda d, s: identify(manipulator, measurement, d, s, base, max_iterations=max_iterations)
     )(data, solvers)
 
 
-def _gcv_values(manipulator, measurement, data, references, method, grid, base):
+@eqx.filter_jit
+def _gcv_values(manipulator, measurement, method, base, grid, data, references):
     def one(d, reference):
         choice = _linearised_choice(manipulator, measurement, d, method, grid, base, reference)
         return grid[choice["gcv"]]
 
-    return _over_trials(one)(data, references)
+    return jax.vmap(one)(data, references)
 
 
-def _max_errors(manipulator, params, true, targets):
+@eqx.filter_jit
+def _max_errors(manipulator, targets, params, true):
     def one(p, t):
         errors = output_errors(manipulator, p, t, targets)
         return errors.position_error.max(), errors.orientation_error.max()
 
-    return _over_trials(one)(params, true)
+    return jax.vmap(one)(params, true)
 
 
-def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets) -> dict:
-    """Output errors over ``trials`` realisations: ``{name: (trials,) array}`` (m, rad)."""
+def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets, methods=METHODS) -> dict:
+    """Output errors over ``trials`` realisations: ``{name: (trials,) array}`` (m, rad), for
+    each of ``methods`` (``"ls"``, ``"re"``, ``"tsvd"``) and before calibration."""
     measurement = Measurement(
         dof=dof,
         position_std=settings.position_std,
@@ -103,28 +113,30 @@ def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets) -> d
     keys = jax.random.split(key, trials)
     keys = _pad(keys)
     count = keys.shape[0]
-    true, data, ok = _simulate(
-        manipulator, measurement, (settings.n_poses, settings.length_error, settings.angle_error), keys
-    )
+    settings_tuple = (settings.n_poses, settings.length_error, settings.angle_error)
+    true, data, ok = _on_devices(_simulate, (manipulator, measurement, settings_tuple), (keys,))
     nominal = manipulator.nominal_parameters()
     stacked_nominal = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), nominal)
-    before, _ = _max_errors(manipulator, stacked_nominal, true, targets)
+    before, _ = _on_devices(_max_errors, (manipulator, targets), (stacked_nominal, true))
     out = {"before": before, "simulation_ok": ok}
     tsvd = lambda k: TruncatedSVD(jnp.full(count, k) if jnp.ndim(k) == 0 else k)  # noqa: E731
-    pilot = _identify_all(manipulator, measurement, data, tsvd(pilot_rank), base, settings.max_iterations)
+    iterations = settings.max_iterations
+    pilot = _on_devices(_identify_all, (manipulator, measurement, base, iterations), (data, tsvd(pilot_rank)))
     references = jax.tree_util.tree_map(
         lambda a, b: jnp.where(pilot.diverged.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
         stacked_nominal, pilot.params,
     )
     grids = {"re": jnp.logspace(-14.0, 2.0, settings.ridge_grid_size), "tsvd": jnp.arange(1, len(base) + 1)}
-    for method in METHODS:
+    for method in methods:
         if method == "ls":
             solvers = make_solver("ls")
         else:
-            values = _gcv_values(manipulator, measurement, data, references, method, grids[method], base)
+            values = _on_devices(
+                _gcv_values, (manipulator, measurement, method, base, grids[method]), (data, references)
+            )
             solvers = make_solver(method, values)
-        result = _identify_all(manipulator, measurement, data, solvers, base, settings.max_iterations)
-        position, orientation = _max_errors(manipulator, result.params, true, targets)
+        result = _on_devices(_identify_all, (manipulator, measurement, base, iterations), (data, solvers))
+        position, orientation = _on_devices(_max_errors, (manipulator, targets), (result.params, true))
         out[method] = jnp.where(result.diverged, jnp.inf, position)
         out[f"{method}_orientation"] = jnp.where(result.diverged, jnp.inf, orientation)
         out[f"{method}_converged"] = result.converged
@@ -134,7 +146,7 @@ def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets) -> d
 def summarise(samples: dict) -> dict:
     """Median and 90th percentile of the maximum position error, per method (m)."""
     summary = {}
-    for name in ("before", *METHODS):
+    for name in ("before", *(m for m in METHODS if m in samples)):
         values = samples[name]
         finite = values[np.isfinite(values)]
         summary[name] = {
