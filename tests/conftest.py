@@ -2,6 +2,7 @@
 
 import os
 
+import jax
 import pytest
 
 import jaxcal
@@ -16,6 +17,15 @@ MODEL_NAMES = ("3prs", "ru-pus-prs")
 def perturbed_parameters(params, key):
     """Nominal parameters plus the default simulated errors (0.1 mm, 1 mrad std)."""
     return jaxcal.perturb_parameters(params, key)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _release_compiled_programs():
+    """Drop JAX's compiled programs after each test module. A test process compiles hundreds of
+    programs; kept alive together they exhausted the process's memory mappings, and XLA's
+    compiler aborted ("LLVM compilation error: Cannot allocate memory")."""
+    yield
+    jax.clear_caches()
 
 
 @pytest.fixture(params=MODEL_NAMES)

@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -12,15 +13,17 @@ import numpy as np
 import pytest
 from nbclient import NotebookClient
 
-from jaxcal.cli import main
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.fixture(scope="module")
 def reproduction(tmp_path_factory):
+    # The installed command, in a process of its own (the study compiles many programs).
     directory = tmp_path_factory.mktemp("reproduction")
-    assert main(["reproduce", "--quick", "--out", str(directory), "--json"]) == 0
+    result = subprocess.run([shutil.which("jaxcal"), "reproduce", "--quick", "--out", str(directory), "--json"],
+                            capture_output=True, text=True, timeout=1200)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "writing report.md" in result.stderr  # the stages report their progress
     return directory
 
 
