@@ -105,6 +105,9 @@ def test_notebook_runs(tmp_path):
     os.environ["JAXCAL_NOTEBOOK_QUICK"] = "1"
     NotebookClient(notebook, timeout=600, kernel_name="python3",
                    resources={"metadata": {"path": str(tmp_path)}}).execute()
-    outputs = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.get("outputs", [])]
+    code = [cell for cell in notebook.cells if cell.cell_type == "code"]
+    assert all(cell.get("execution_count") for cell in code)  # every cell ran
+    outputs = [o for cell in code for o in cell.get("outputs", [])]
     assert not [o for o in outputs if o.output_type == "error"]
-    assert any(o.output_type == "display_data" and "image/png" in o.get("data", {}) for o in outputs)
+    # The summary cells print their results.
+    assert any(o.output_type == "stream" and "max position error" in o.get("text", "") for o in outputs)

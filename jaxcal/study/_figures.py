@@ -1,26 +1,31 @@
-"""Figures of the study (PNG, matplotlib's Agg backend; errors in um, parameters as given)."""
+"""Figures of the study (PNG; errors in um, parameters as given).
 
-import matplotlib
+Figures are built as ``matplotlib.figure.Figure`` objects, not through ``pyplot``, so that
+importing jaxcal never changes the user's matplotlib backend (a notebook keeps its inline one).
+"""
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
 
-from .._parameter_choice import RULES  # noqa: E402
+from .._parameter_choice import RULES
 
 _MARKERS = {"gcv": "o", "lcurve": "s", "discrepancy": "^", "holdout": "D"}
+
+
+def _subplots(ncols, figsize):
+    figure = Figure(figsize=figsize)
+    return figure, figure.subplots(1, ncols, squeeze=False)
 
 
 def _save(figure, path):
     figure.tight_layout()
     figure.savefig(path, dpi=110)
-    plt.close(figure)
 
 
 def error_against_parameter(cases, method: str, path: str) -> None:
     """Max position error after calibration against mu (RE) or k (TSVD), per DOF, with the
     rules' choices marked (the reference study's Figs. 6, 8, 10 and 11)."""
-    figure, axes = plt.subplots(1, len(cases), figsize=(5.2 * len(cases), 4), squeeze=False)
+    figure, axes = _subplots(len(cases), (5.2 * len(cases), 4))
     for axis, case in zip(axes[0], cases):
         comparison = case["results"][method]["comparison"]
         grid, errors = comparison["grid"], comparison["max_position_error"] * 1e6
@@ -43,7 +48,7 @@ def error_against_parameter(cases, method: str, path: str) -> None:
 
 def iteration_histories(cases, path: str) -> None:
     """Weighted residual norm per iteration, LS / RE / TSVD (the study's Figs. 7 and 9)."""
-    figure, axes = plt.subplots(1, len(cases), figsize=(5.2 * len(cases), 4), squeeze=False)
+    figure, axes = _subplots(len(cases), (5.2 * len(cases), 4))
     for axis, case in zip(axes[0], cases):
         for method in ("ls", "re", "tsvd"):
             identification = case["results"][method]["identification"]
@@ -60,7 +65,8 @@ def iteration_histories(cases, path: str) -> None:
 
 def singular_spectra(cases, path: str) -> None:
     """Singular values of the column-normalised identification Jacobian, 6- against 5-DOF."""
-    figure, axis = plt.subplots(figsize=(6, 4))
+    figure, axes = _subplots(1, (6, 4))
+    axis = axes[0][0]
     for case in cases:
         s = case["identifiability"].singular_values
         s = s / s[0]
