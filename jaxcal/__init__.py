@@ -11,14 +11,17 @@ from ._calibration import (
     CalibrationResult,
     calibrate,
     choose_parameter,
-    compare_rules,
+    compare_methods,
     default_grid,
+    identify_batch,
     make_solver,
+    pilot_rank,
+    repeat_data,
     resolve_base,
     sweep,
 )
 from ._errors import JaxcalInputError
-from ._evaluation import OutputErrors, output_errors
+from ._evaluation import OutputErrors, output_error_statistics, output_errors
 from ._identification import (
     CONVERGED,
     DIVERGED,
@@ -63,7 +66,7 @@ from ._simulation import (
     perturb_parameters,
     simulate_measurements,
 )
-from ._solvers import AbstractSolver, LeastSquares, LinearStep, Ridge, TruncatedSVD
+from ._solvers import AbstractSolver, LeastSquares, LinearStep, Ridge, StackedSolver, TruncatedSVD, stack_solvers
 from ._root import NewtonOptions, newton_root
 from ._rotation import angles_from_rotation, rotation_from_angles
 from .models import MODELS, SolarTracker, ThreePRS, get_model
@@ -89,15 +92,21 @@ __all__ = [
     "LinearStep",
     "OutputErrors",
     "Ridge",
+    "StackedSolver",
     "TruncatedSVD",
     "base_parameter_indices",
     "calibrate",
     "choose_parameter",
-    "compare_rules",
+    "compare_methods",
     "default_grid",
     "identify",
+    "identify_batch",
     "make_solver",
+    "output_error_statistics",
     "output_errors",
+    "pilot_rank",
+    "repeat_data",
+    "stack_solvers",
     "perturb_parameters",
     "resolve_base",
     "simulate_measurements",

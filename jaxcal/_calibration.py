@@ -5,7 +5,7 @@
 - :func:`choose_parameter` picks ``mu`` or ``k`` from a grid by one of the rules of
   :mod:`jaxcal._parameter_choice`.
 - :func:`calibrate` does both and returns the identification with its diagnostics.
-- :func:`compare_rules` (simulation only) measures how close each rule comes to the grid
+- :func:`compare_methods` (simulation only) measures how close each rule comes to the grid
   value with the smallest true output error.
 """
 
@@ -15,28 +15,27 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._errors import JaxcalInputError
-from ._evaluation import output_errors
+from ._evaluation import output_error_statistics
 from ._identifiability import RANK_RTOL
 from ._identification import (
     IdentificationResult,
-    _weighted_problem,
     base_parameter_indices,
     identify,
 )
 from ._jacobian import predict_measurements
-from ._manipulator import AbstractManipulator, flatten_parameters
+from ._manipulator import AbstractManipulator
 from ._measurement import Measurement
 from ._parameter_choice import (
     RULES,
     choose_discrepancy,
     choose_gcv,
     choose_lcurve,
-    linearised_curves,
+    spectral_curves,
     ridge_filter_grid,
     tsvd_filter_grid,
 )
 from ._simulation import CalibrationData
-from ._solvers import LeastSquares, Ridge, TruncatedSVD
+from ._solvers import LeastSquares, Ridge, TruncatedSVD, stack_solvers
 
 METHODS = ("ls", "re", "tsvd")
 
@@ -81,45 +80,46 @@ def resolve_base(manipulator: AbstractManipulator, measurement: Measurement, bas
 
 
 @eqx.filter_jit
+def identify_batch(manipulator, measurement, data, solvers, base_indices, **options) -> IdentificationResult:
+    """The iterative identification of B problems at once: data sets ``data`` and solvers
+    ``solvers`` both with a leading axis B, vmapped in one compiled call.
+
+    With a :class:`StackedSolver` (see :func:`stack_solvers`) any mix of LS, RE and TSVD runs
+    in the same program, which is then compiled once for every batch of the same size.
+    """
+    return jax.vmap(
+        lambda d, solver: identify(manipulator, measurement, d, solver, base_indices, **options)
+    )(data, solvers)
+
+
+def _batch_size(solvers) -> int:
+    return jax.tree_util.tree_leaves(solvers)[0].shape[0]
+
+
+def repeat_data(data: CalibrationData, count: int) -> CalibrationData:
+    """``data`` stacked ``count`` times along a new leading axis."""
+    return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), data)
+
+
 def sweep(manipulator, measurement, data, solvers, base_indices, **options) -> IdentificationResult:
     """The iterative identification for every solver of a stack (leading axis G), vmapped.
 
     ``solvers`` is for example ``Ridge(jnp.logspace(-14, 2, 64))`` or
     ``TruncatedSVD(jnp.arange(1, 34))``; the result has a leading axis G.
     """
-    return jax.vmap(
-        lambda solver: identify(manipulator, measurement, data, solver, base_indices, **options)
-    )(solvers)
+    stacked = stack_solvers([solvers])
+    return identify_batch(
+        manipulator, measurement, repeat_data(data, _batch_size(stacked)), stacked, base_indices, **options
+    )
 
 
-@eqx.filter_jit
-def _linearised_choice(manipulator, measurement, data, method, grid, base_indices, reference):
-    """The SVD rules on the regularised problem linearised at ``reference`` parameters.
-
-    With ``x`` the scaled deviation from the nominal parameters, the problem
-    ``min |J (x' - x) - r|^2 + mu |x'|^2`` linearised at ``x`` is a standard one in ``x'``
-    with right-hand side ``r + J x``: the rules see it without the nonlinearity of the first
-    linearisation (whose error can exceed the noise when the geometric errors are large).
-    """
-    nominal, unflatten = flatten_parameters(manipulator.nominal_parameters())
-    flat, _ = flatten_parameters(reference)
-    index = jnp.asarray(base_indices)
-    jacobian0, _, _ = _weighted_problem(manipulator, measurement, data, nominal, unflatten, base_indices)
-    scale = jnp.linalg.norm(jacobian0, axis=0)
-    scale = jnp.where(scale > 0, scale, 1.0)
-    jacobian, residual, _ = _weighted_problem(manipulator, measurement, data, flat, unflatten, base_indices)
-    jacobian = jacobian / scale
-    rhs = residual + jacobian @ ((flat[index] - nominal[index]) * scale)
+def _rule_curves(method, grid, singular_values, beta, outside, rank, n_rows):
+    """Every rule's choice (grid indices) and the curves, for one method."""
     if method == "re":
         filters, order = ridge_filter_grid(grid), grid
     else:
         filters, order = tsvd_filter_grid(grid), -grid
-    rho, eta, effective = linearised_curves(jacobian, rhs, filters)
-    n_rows = rhs.shape[0]
-    # The structural rank, at the nominal geometry: away from it, a direction that is exactly
-    # unidentifiable there is only weakly identifiable, and no better determined.
-    s = jnp.linalg.svd(jacobian0 / scale, compute_uv=False)
-    rank = jnp.sum(s > RANK_RTOL * s[0])
+    rho, eta, effective = spectral_curves(singular_values, beta, outside, filters)
     # No rule may pick a truncation rank above the numerical rank: those directions are
     # rounding noise, and keeping them is exactly the least-squares failure.
     allowed = (grid <= rank) if method == "tsvd" else jnp.ones(grid.shape, bool)
@@ -136,34 +136,102 @@ def _linearised_choice(manipulator, measurement, data, method, grid, base_indice
     }
 
 
-def _pilot(manipulator, measurement, data, base_indices, **options):
-    """A first identification, TSVD at the numerical rank, to linearise the rules about."""
-    flat, unflatten = flatten_parameters(manipulator.nominal_parameters())
-    jacobian, _, _ = _weighted_problem(manipulator, measurement, data, flat, unflatten, base_indices)
-    scale = jnp.linalg.norm(jacobian, axis=0)
-    s = jnp.linalg.svd(jacobian / jnp.where(scale > 0, scale, 1.0), compute_uv=False)
-    rank = int(jnp.sum(s > RANK_RTOL * s[0]))
-    result = identify(manipulator, measurement, data, TruncatedSVD(rank), base_indices, **options)
-    return result.params if not bool(result.diverged) else manipulator.nominal_parameters()
+@eqx.filter_jit
+def rule_choices(pilot: IdentificationResult, grids: dict, n_rows) -> dict:
+    """The SVD rules for every method of ``grids`` (``{"re": mus, "tsvd": ks}``) on the
+    regularised problem linearised at the ``pilot`` identification's parameters:
+    ``{method: {rule: grid index, "residual_norm", "solution_norm", "numerical_rank"}}``.
+
+    With ``x`` the scaled deviation from the starting parameters, the problem
+    ``min |J (x' - x) - r|^2 + mu |x'|^2`` linearised at ``x`` is a standard one in ``x'``
+    with right-hand side ``r + J x``: the rules see it without the nonlinearity of the first
+    linearisation (whose error can exceed the noise when the geometric errors are large).
+    In the SVD coordinates of ``J`` that the pilot's last iteration left
+    (``U^T r``, ``V^T x``, ``s``), ``U^T (r + J x) = U^T r + s V^T x`` and the part of the
+    right-hand side outside the range of ``J`` is that of ``r``: no Jacobian is evaluated
+    again. Where the pilot failed, its first linearisation (``x = 0``) is used. ``n_rows``
+    counts the measured rows of nonzero weight. Vmaps over pilots.
+    """
+    failed = pilot.diverged
+    s = jnp.where(failed, pilot.initial_singular_values, pilot.singular_values)
+    projected = jnp.where(failed, pilot.initial_projected_residual, pilot.projected_residual)
+    deviation = jnp.where(failed, 0.0, pilot.projected_deviation)
+    residual_norm = jnp.where(failed, pilot.initial_residual_norm, pilot.final_residual_norm)
+    beta = projected + s * deviation
+    outside = jnp.maximum(residual_norm**2 - projected @ projected, 0.0)
+    # The structural rank, at the starting (nominal) geometry: away from it, a direction that
+    # is exactly unidentifiable there is only weakly identifiable, and no better determined.
+    s0 = pilot.initial_singular_values
+    rank = jnp.sum(s0 > RANK_RTOL * s0[0])
+    return {
+        method: _rule_curves(method, jnp.asarray(grid), s, beta, outside, rank, n_rows)
+        for method, grid in grids.items()
+    }
 
 
-def holdout_split(n_poses: int):
-    """``(train, validation)`` pose indices: every ``HOLDOUT_EVERY``-th pose is held out."""
-    index = np.arange(n_poses)
-    validation = index[HOLDOUT_EVERY - 1 :: HOLDOUT_EVERY]
-    return np.setdiff1d(index, validation), validation
+def measured_rows(measurement: Measurement, data: CalibrationData):
+    """Number of measured rows of nonzero weight: ``dof`` per pose of positive weight."""
+    return measurement.dof * jnp.sum(data.row_weights > 0)
+
+
+def pilot_rank(manipulator: AbstractManipulator, measurement: Measurement, base_indices: tuple) -> int:
+    """The truncation rank of the pilot identification: the structural rank of the base
+    parameters under this measurement (at the nominal geometry, from random poses)."""
+    measured = set(base_parameter_indices(manipulator, measurement.dof))
+    return len(measured & set(base_indices))
+
+
+def holdout_mask(n_poses: int):
+    """``(train, validation)`` boolean masks (N,): every ``HOLDOUT_EVERY``-th pose is held out."""
+    validation = (np.arange(n_poses) % HOLDOUT_EVERY) == HOLDOUT_EVERY - 1
+    return ~validation, validation
+
+
+def _masked(data: CalibrationData, mask) -> CalibrationData:
+    """``data`` with the rows outside ``mask`` weighted zero: the same shapes, so the same
+    compiled programs, as the whole data set."""
+    return CalibrationData(data.actuators, data.measured, data.row_weights * jnp.asarray(mask, jnp.float64))
+
+
+def _check_holdout(data, measurement, base_indices):
+    train, validation = holdout_mask(data.n_poses)
+    if train.sum() * measurement.dof < len(base_indices) or not validation.any():
+        raise JaxcalInputError(
+            f"too few poses ({data.n_poses}) for the holdout rule: {int(train.sum())} training "
+            f"poses of {measurement.dof} components cannot determine {len(base_indices)} parameters"
+        )
+    return train, validation
 
 
 @eqx.filter_jit
-def _validation_errors(manipulator, measurement, validation_data, identified: IdentificationResult):
+def validation_errors(manipulator, measurement, data, validation, identified: IdentificationResult):
+    """(G,) weighted residual norm on the poses ``validation`` (boolean mask (N,)) of each
+    identification of a batch; inf where it diverged or forward kinematics failed."""
+    weights = measurement.weights[None, :] * (data.row_weights * validation)[:, None]
+
     def one(params):
-        prediction, ok = predict_measurements(manipulator, params, validation_data.actuators, measurement)
-        weights = measurement.weights[None, :] * validation_data.row_weights[:, None]
-        error = jnp.linalg.norm((validation_data.measured - prediction) * weights)
-        return jnp.where(jnp.all(ok) & jnp.isfinite(error), error, jnp.inf)
+        prediction, ok = predict_measurements(manipulator, params, data.actuators, measurement)
+        error = jnp.linalg.norm((data.measured - prediction) * weights)
+        return jnp.where(jnp.all(ok | ~validation) & jnp.isfinite(error), error, jnp.inf)
 
     errors = jax.vmap(one)(identified.params)
     return jnp.where(identified.diverged, jnp.inf, errors)
+
+
+def _choice(method, rule, grid, curves, validation_error=None) -> dict:
+    index = int(jnp.argmin(validation_error)) if rule == "holdout" else int(curves[rule])
+    grid = np.asarray(grid)
+    details = {k: np.asarray(v) for k, v in curves.items() if k not in RULES}
+    if validation_error is not None:
+        details["validation_error"] = np.asarray(validation_error)
+    return {
+        **details,
+        "numerical_rank": int(curves["numerical_rank"]),
+        "index": index,
+        "value": float(grid[index]) if method == "re" else int(grid[index]),
+        "rule": rule,
+        "grid": grid,
+    }
 
 
 def choose_parameter(
@@ -179,36 +247,27 @@ def choose_parameter(
     """Pick ``mu`` (``method="re"``) or ``k`` (``"tsvd"``) from ``grid`` by ``rule``.
 
     The SVD rules (``gcv``, ``lcurve``, ``discrepancy``) are evaluated on the problem
-    linearised at a pilot identification (TSVD at the numerical rank), ``holdout`` on a sweep
-    over the training poses. Returns ``{"index", "value", "rule", "grid", ...}`` with the
-    rule's curves (``residual_norm``, ``solution_norm``) for plots.
+    linearised at a pilot identification (TSVD at the structural rank, :func:`pilot_rank`),
+    ``holdout`` on a sweep over the training poses (every ``HOLDOUT_EVERY``-th pose held
+    out). Returns ``{"index", "value", "rule", "grid", ...}`` with the rule's curves
+    (``residual_norm``, ``solution_norm``) for plots.
     """
     if rule not in RULES:
         raise JaxcalInputError(f"unknown rule {rule!r}; known rules: {', '.join(RULES)}")
+    if method not in ("re", "tsvd"):
+        raise JaxcalInputError(f"method {method!r} has no parameter to choose (only 're' and 'tsvd')")
     grid = default_grid(method, len(base_indices)) if grid is None else jnp.asarray(grid)
-    reference = _pilot(manipulator, measurement, data, base_indices, **options)
-    details = _linearised_choice(manipulator, measurement, data, method, grid, base_indices, reference)
-    if rule == "holdout":
-        train, validation = holdout_split(data.n_poses)
-        if len(train) < len(base_indices) // measurement.dof + 1 or len(validation) == 0:
-            raise JaxcalInputError(f"too few poses ({data.n_poses}) for the holdout rule")
-        identified = sweep(
-            manipulator, measurement, data.subset(train), make_solver(method, grid), base_indices, **options
-        )
-        errors = _validation_errors(manipulator, measurement, data.subset(validation), identified)
-        index = int(jnp.argmin(errors))
-        details = {**details, "validation_error": errors}
-    else:
-        index = int(details[rule])
-    value = grid[index]
-    return {
-        **{k: np.asarray(v) for k, v in details.items() if k not in RULES},
-        "numerical_rank": int(details["numerical_rank"]),
-        "index": index,
-        "value": float(value) if method == "re" else int(value),
-        "rule": rule,
-        "grid": np.asarray(grid),
-    }
+    pilot = identify(
+        manipulator, measurement, data, TruncatedSVD(pilot_rank(manipulator, measurement, base_indices)),
+        base_indices, **options,
+    )
+    curves = rule_choices(pilot, {method: grid}, measured_rows(measurement, data))[method]
+    if rule != "holdout":
+        return _choice(method, rule, grid, curves)
+    train, validation = _check_holdout(data, measurement, base_indices)
+    identified = sweep(manipulator, measurement, _masked(data, train), make_solver(method, grid), base_indices, **options)
+    errors = validation_errors(manipulator, measurement, data, jnp.asarray(validation), identified)
+    return _choice(method, rule, grid, curves, errors)
 
 
 class CalibrationResult(eqx.Module):
@@ -278,39 +337,80 @@ def calibrate(
     return CalibrationResult(identification, method, value, chosen_rule, base_indices)
 
 
-def compare_rules(
-    manipulator, measurement, data, true_params, method, base_indices, targets, grid=None, **options
-) -> dict:
-    """For a simulated machine: every rule's choice against the grid optimum of the true
-    maximum position error over ``targets`` (N, n_task).
+def _slice(tree, start: int, stop: int):
+    return jax.tree_util.tree_map(lambda a: a[start:stop], tree)
 
-    Returns ``{"grid", "max_position_error" (G,), "optimum": {index, value, error},
-    rule: {index, value, error, ratio}, "sweep": the batched IdentificationResult,
-    "choices": {rule: the full choose_parameter output}}``, ``ratio`` being the rule's error
-    over the optimum.
+
+def compare_methods(
+    manipulator, measurement, data, true_params, base_indices, targets, grids=None, **options
+) -> dict:
+    """For a simulated machine: LS, and RE and TSVD over their grids with every rule's
+    choice, against the true output errors over ``targets`` (N, n_task).
+
+    Everything is one batched identification (LS, the pilot, each grid on all poses and on the
+    holdout training poses) and one batched evaluation, so it compiles two programs.
+
+    Returns ``{"before": errors, "ls": {"identification", "errors"}, method: report}`` for
+    each method of ``grids`` (default: both, on their default grids); ``errors`` are the
+    :func:`output_error_statistics` of one parameter set, and a method's report is
+    ``{"grid", "sweep" (the batched IdentificationResult), "errors" (per grid value),
+    "max_position_error" (G,), "optimum": {index, value, error}, rule: {index, value, error,
+    ratio}, "choices": {rule: the choose_parameter output}}``, ``ratio`` being the rule's
+    error over the optimum.
     """
-    grid = default_grid(method, len(base_indices)) if grid is None else jnp.asarray(grid)
-    identified = sweep(manipulator, measurement, data, make_solver(method, grid), base_indices, **options)
-    errors = eqx.filter_vmap(
-        lambda params: output_errors(manipulator, params, true_params, targets).position_error.max()
-    )(identified.params)
-    errors = np.where(np.asarray(identified.diverged), np.inf, np.asarray(errors))
-    best = int(np.argmin(errors))
-    report = {
-        "grid": np.asarray(grid),
-        "max_position_error": errors,
-        "optimum": {"index": best, "value": np.asarray(grid)[best].item(), "error": float(errors[best])},
-        "sweep": identified,
-        "choices": {},
-    }
-    for rule in RULES:
-        choice = choose_parameter(manipulator, measurement, data, method, rule, base_indices, grid, **options)
-        report["choices"][rule] = choice
-        error = float(errors[choice["index"]])
-        report[rule] = {
-            "index": choice["index"],
-            "value": choice["value"],
-            "error": error,
-            "ratio": error / float(errors[best]),
+    if grids is None:
+        grids = {method: default_grid(method, len(base_indices)) for method in ("re", "tsvd")}
+    grids = {method: jnp.asarray(grid) for method, grid in grids.items()}
+    train, validation = _check_holdout(data, measurement, base_indices)
+    rank = pilot_rank(manipulator, measurement, base_indices)
+    solvers = [LeastSquares(), TruncatedSVD(rank)]
+    solvers += [make_solver(m, g) for m, g in grids.items()] * 2
+    stacked = stack_solvers(solvers)
+    sizes = [int(g.size) for g in grids.values()]
+    n_whole = 2 + sum(sizes)
+    whole, masked = repeat_data(data, n_whole), repeat_data(_masked(data, train), sum(sizes))
+    batch_data = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), whole, masked)
+    batch = identify_batch(manipulator, measurement, batch_data, stacked, base_indices, **options)
+
+    nominal = manipulator.nominal_parameters()
+    evaluated = jax.tree_util.tree_map(
+        lambda n, p: jnp.concatenate([n[None], p[:n_whole]]), nominal, batch.params
+    )
+    statistics = output_error_statistics(manipulator, evaluated, true_params, targets)
+    statistics = {k: np.asarray(v) for k, v in statistics.items()}
+    row = lambda i: {k: v[i].item() for k, v in statistics.items()}  # noqa: E731
+    ls = jax.tree_util.tree_map(lambda a: a[0], batch)
+    report = {"before": row(0), "ls": {"identification": ls, "errors": row(1)}}
+
+    curves = rule_choices(jax.tree_util.tree_map(lambda a: a[1], batch), grids, measured_rows(measurement, data))
+    held_out = validation_errors(
+        manipulator, measurement, data, jnp.asarray(validation), _slice(batch, n_whole, n_whole + sum(sizes))
+    )
+    offset = 2
+    for (method, grid), size in zip(grids.items(), sizes):
+        swept = _slice(batch, offset, offset + size)
+        held_errors = held_out[offset - 2 : offset - 2 + size]
+        errors = {k: v[1 + offset : 1 + offset + size] for k, v in statistics.items()}
+        position = np.where(np.asarray(swept.diverged), np.inf, errors["max_position_error_m"])
+        best = int(np.argmin(position))
+        method_report = {
+            "grid": np.asarray(grid),
+            "sweep": swept,
+            "errors": errors,
+            "max_position_error": position,
+            "optimum": {"index": best, "value": np.asarray(grid)[best].item(), "error": float(position[best])},
+            "choices": {},
         }
+        for rule in RULES:
+            choice = _choice(method, rule, grid, curves[method], held_errors if rule == "holdout" else None)
+            method_report["choices"][rule] = choice
+            error = float(position[choice["index"]])
+            method_report[rule] = {
+                "index": choice["index"],
+                "value": choice["value"],
+                "error": error,
+                "ratio": error / float(position[best]),
+            }
+        report[method] = method_report
+        offset += size
     return report

@@ -72,7 +72,8 @@ def output_errors(
         tool_point = manipulator.measurement_point
     tool_point = jnp.asarray(tool_point, dtype=jnp.float64)
     ik = inverse_kinematics(manipulator, model_params, targets)
-    fk = forward_kinematics(manipulator, true_params, ik.actuators)
+    # The model's solution is close to the real machine's: a warm start for its Newton solve.
+    fk = forward_kinematics(manipulator, true_params, ik.actuators, ik.configuration)
 
     def errors(target_pose, achieved_pose):
         p_target, r_target = _tool(target_pose, tool_point)
@@ -88,3 +89,29 @@ def output_errors(
 
     position, orientation = jax.vmap(errors)(ik.pose, fk.pose)
     return OutputErrors(position, orientation, ik.converged & ik.within_stroke & fk.converged)
+
+
+@eqx.filter_jit
+def output_error_statistics(manipulator: AbstractManipulator, model_params, true_params, targets) -> dict:
+    """Output-error statistics of a batch of models (leading axis B of ``model_params``)
+    driving the real machine ``true_params`` (one, or a batch B) to ``targets`` (N, n_task).
+
+    Returns ``{"max_position_error_m", "mean_position_error_m", "max_orientation_error_rad",
+    "mean_orientation_error_rad", "all_targets_ok"}``, each (B,): :meth:`OutputErrors.summary`
+    for every model, in one compiled call.
+    """
+    batch = jax.tree_util.tree_leaves(model_params)[0].shape[0]
+    if jax.tree_util.tree_leaves(true_params)[0].ndim == jax.tree_util.tree_leaves(model_params)[0].ndim - 1:
+        true_params = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (batch, *a.shape)), true_params)
+
+    def one(model, true):
+        errors = output_errors(manipulator, model, true, targets)
+        return {
+            "max_position_error_m": jnp.max(errors.position_error),
+            "mean_position_error_m": jnp.mean(errors.position_error),
+            "max_orientation_error_rad": jnp.max(errors.orientation_error),
+            "mean_orientation_error_rad": jnp.mean(errors.orientation_error),
+            "all_targets_ok": jnp.all(errors.ok),
+        }
+
+    return jax.vmap(one)(model_params, true_params)

@@ -12,8 +12,9 @@ multiplied by optional per-pose weights); Jacobian columns are scaled to unit no
 at the starting parameters (fixed over the iterations), so the ridge parameter is
 dimensionless and the same for lengths and angles.
 
-It stops when ``max |dp| <= step_tolerance`` (converged), after ``max_iterations`` updates
-(not converged), or on failure, which is reported instead of returned as numbers:
+It stops when an update ``max |dp| <= step_tolerance`` has been applied and the iterate it gave
+checked (converged), after ``max_iterations`` updates (not converged), or on failure, which is
+reported instead of returned as numbers:
 
 - ``DIVERGED``: the residual norm grew to more than ``divergence_factor`` times its starting
   value, or became non-finite, or the update was non-finite;
@@ -37,7 +38,7 @@ from ._kinematics import inverse_kinematics, sample_tasks
 from ._manipulator import AbstractManipulator, AbstractParameters, flatten_parameters, parameter_names
 from ._measurement import Measurement
 from ._simulation import CalibrationData
-from ._solvers import AbstractSolver
+from ._solvers import AbstractSolver, LinearStep
 
 RUNNING, CONVERGED, MAX_ITERATIONS, DIVERGED, KINEMATICS_FAILED = 0, 1, 2, 3, 4
 STATUS_NAMES = {
@@ -66,6 +67,10 @@ class IdentificationResult(eqx.Module):
     - `condition_number`, `effective_rank`: of the last linearisation.
     - `initial_condition_number`: of the first linearisation, at the starting parameters:
       where a rank deficiency of the problem shows (later iterates can hide it).
+    - `projected_residual`, `projected_deviation`: (n_base,) the last linearisation in its
+      SVD coordinates (see :class:`jaxcal.LinearStep`), for the parameter-choice rules.
+    - `initial_singular_values`, `initial_projected_residual`: (n_base,) the same for the
+      first linearisation (whose deviation is zero).
     """
 
     params: AbstractParameters
@@ -80,6 +85,10 @@ class IdentificationResult(eqx.Module):
     condition_number: jax.Array
     effective_rank: jax.Array
     initial_condition_number: jax.Array
+    projected_residual: jax.Array
+    projected_deviation: jax.Array
+    initial_singular_values: jax.Array
+    initial_projected_residual: jax.Array
 
     @property
     def converged(self):
@@ -90,13 +99,16 @@ class IdentificationResult(eqx.Module):
         return (self.status == DIVERGED) | (self.status == KINEMATICS_FAILED)
 
 
-def _weighted_problem(manipulator, measurement, data, flat, unflatten, base):
-    """Weighted Jacobian (m, n_base), weighted residual (m,) and FK success at ``flat``."""
-    jac = identification_jacobian(manipulator, unflatten(flat), data.actuators, measurement, base)
+def _weighted_problem(manipulator, measurement, data, flat, unflatten, base, configurations=None):
+    """Weighted Jacobian (m, n_base), weighted residual (m,), FK success and the FK
+    configurations (N, n_configuration) at ``flat``, warm-started from ``configurations``."""
+    jac = identification_jacobian(
+        manipulator, unflatten(flat), data.actuators, measurement, base, configurations
+    )
     weights = measurement.weights[None, :] * data.row_weights[:, None]
     residual = ((data.measured - jac.prediction) * weights).reshape(-1)
     jacobian = (jac.jacobian * weights[:, :, None]).reshape(residual.shape[0], -1)
-    return jacobian, residual, jnp.all(jac.converged)
+    return jacobian, residual, jnp.all(jac.converged), jac.configuration
 
 
 @eqx.filter_jit
@@ -129,104 +141,118 @@ def identify(
             f"data.measured must have shape (N, {measurement.dof}) for {measurement.dof}-DOF "
             f"measurement, got {tuple(data.measured.shape)}"
         )
+    if max_iterations < 1:
+        raise JaxcalInputError(f"max_iterations must be >= 1, got {max_iterations}")
     if initial_params is None:
         initial_params = manipulator.nominal_parameters()
     flat0, unflatten = flatten_parameters(initial_params)
     base = tuple(int(i) for i in base_indices)
     index = jnp.asarray(base)
     n_base = len(base)
-
-    jacobian0, residual0, ok0 = _weighted_problem(manipulator, measurement, data, flat0, unflatten, base)
-    scale = jnp.linalg.norm(jacobian0, axis=0)
-    scale = jnp.where(scale > 0, scale, 1.0)
-    norm0 = jnp.linalg.norm(residual0)
     nan = jnp.asarray(jnp.nan, flat0.dtype)
 
-    def linear_step(jacobian, residual, flat):
-        deviation = (flat[index] - flat0[index]) * scale
-        step = solver.solve(jacobian / scale, residual, deviation)
-        return step, step.step / scale
-
+    # One evaluation of the linearised problem per pass, at the iterate ``state["flat"]``
+    # (update count ``k``): it checks that iterate, decides whether to stop, and gives the next
+    # update. The Jacobian then appears once in the compiled program, which halves its
+    # compilation time against evaluating the start and the last iterate outside the loop.
     def cond(state):
         return state["status"] == RUNNING
 
     def body(state):
-        k = state["iterations"]
-        jacobian, residual, ok = _weighted_problem(
-            manipulator, measurement, data, state["flat"], unflatten, base
+        k = state["k"]
+        first = k == 0
+        # Forward kinematics warm-starts from the last good iterate's solutions (the home
+        # configuration at the start): two or three Newton steps instead of five to nine.
+        jacobian, residual, ok, configurations = _weighted_problem(
+            manipulator, measurement, data, state["flat"], unflatten, base, state["configurations"]
         )
         norm = jnp.linalg.norm(residual)
+        column_norms = jnp.linalg.norm(jacobian, axis=0)
+        scale = jnp.where(first, jnp.where(column_norms > 0, column_norms, 1.0), state["scale"])
+        norm0 = jnp.where(first, norm, state["norm0"])
+        kinematics_failed = ~ok
         blew_up = ~jnp.isfinite(norm) | (norm > divergence_factor * norm0)
-        step, dp = linear_step(jacobian, residual, state["flat"])
+        bad = kinematics_failed | blew_up
+
+        deviation = (state["flat"][index] - flat0[index]) * scale
+        step = solver.solve(jacobian / scale, residual, deviation)
+        dp = step.step / scale
         size = jnp.max(jnp.abs(dp))
         status = jnp.select(
-            [~ok, blew_up, ~jnp.isfinite(size), size <= step_tolerance, k + 1 >= max_iterations],
-            [KINEMATICS_FAILED, DIVERGED, DIVERGED, CONVERGED, MAX_ITERATIONS],
+            [
+                kinematics_failed,
+                blew_up,
+                (k > 0) & (state["last_size"] <= step_tolerance),
+                k >= max_iterations,
+                ~jnp.isfinite(size),
+            ],
+            [KINEMATICS_FAILED, DIVERGED, CONVERGED, MAX_ITERATIONS, DIVERGED],
             RUNNING,
         )
-        # A failure at iterate k discards update k - 1: back to the last good iterate.
-        failed = (status == KINEMATICS_FAILED) | (status == DIVERGED)
-        good = jnp.where(failed, state["last_good"], state["flat"])
-        new_flat = jnp.where(failed, good, state["flat"].at[index].add(dp))
-        keep = ~failed
+        apply = status == RUNNING
+        # A bad iterate discards the update that led to it: back to the last good iterate.
+        flat = jnp.where(bad, state["last_good"], state["flat"])
+        keep = lambda new, old: jax.tree_util.tree_map(  # noqa: E731
+            lambda a, b: jnp.where(bad, b, a), new, old
+        )
+        step_history = jnp.where(
+            bad & (k > 0), state["step_history"].at[k - 1].set(nan), state["step_history"]
+        )
         return {
-            "flat": new_flat,
-            "last_good": good,
-            "last_good_norm": jnp.where(failed, state["last_good_norm"], norm),
-            "iterations": jnp.where(failed, jnp.maximum(k - 1, 0), k + 1),
+            "flat": jnp.where(apply, flat.at[index].add(dp), flat),
+            "last_good": flat,
+            "configurations": jnp.where(bad, state["configurations"], configurations),
+            "last_good_norm": jnp.where(bad & ~first, state["last_good_norm"], norm),
+            "k": jnp.where(apply, k + 1, jnp.where(bad, jnp.maximum(k - 1, 0), k)),
             "status": status,
-            "residual_history": state["residual_history"].at[k].set(jnp.where(failed, nan, norm)),
-            "step_history": state["step_history"].at[k].set(jnp.where(keep, size, nan)),
-            "step": jax.tree_util.tree_map(
-                lambda new, old: jnp.where(keep, new, old), step, state["step"]
+            "scale": scale,
+            "norm0": norm0,
+            "last_size": size,
+            "residual_history": state["residual_history"].at[k].set(jnp.where(bad, nan, norm)),
+            "step_history": jnp.where(apply, step_history.at[k].set(size), step_history),
+            "step": keep(step, state["step"]),
+            "initial_step": jax.tree_util.tree_map(
+                lambda a, b: jnp.where(first, a, b), step, state["initial_step"]
             ),
         }
 
-    step0, _ = linear_step(jacobian0, residual0, flat0)
+    empty = jnp.full(n_base, nan)
     init = {
         "flat": flat0,
         "last_good": flat0,
-        "last_good_norm": norm0,
-        "iterations": jnp.asarray(0),
-        "status": jnp.where(ok0 & jnp.isfinite(norm0), RUNNING, KINEMATICS_FAILED),
+        "configurations": jnp.broadcast_to(
+            manipulator.home_configuration(), (data.n_poses, manipulator.n_configuration)
+        ),
+        "last_good_norm": nan,
+        "k": jnp.asarray(0),
+        "status": jnp.asarray(RUNNING),
+        "scale": jnp.ones(n_base, flat0.dtype),
+        "norm0": nan,
+        "last_size": nan,
         "residual_history": jnp.full(max_iterations + 1, nan),
         "step_history": jnp.full(max_iterations, nan),
-        "step": step0,
+        "step": LinearStep(empty, empty, empty, nan, nan, empty, empty),
+        "initial_step": LinearStep(empty, empty, empty, nan, nan, empty, empty),
     }
     state = jax.lax.while_loop(cond, body, init)
-
-    # The last update has not been checked yet: check it, and fall back if it broke anything.
-    _, final_residual, final_ok = _weighted_problem(
-        manipulator, measurement, data, state["flat"], unflatten, base
-    )
-    final_norm = jnp.linalg.norm(final_residual)
-    final_bad = ~final_ok | ~jnp.isfinite(final_norm) | (final_norm > divergence_factor * norm0)
-    status = jnp.where(
-        final_bad & (state["status"] != KINEMATICS_FAILED) & (state["status"] != DIVERGED),
-        jnp.where(final_ok, DIVERGED, KINEMATICS_FAILED),
-        state["status"],
-    )
-    already_failed = (state["status"] == KINEMATICS_FAILED) | (state["status"] == DIVERGED)
-    flat = jnp.where(final_bad, state["last_good"], state["flat"])
-    history = state["residual_history"].at[state["iterations"]].set(
-        jnp.where(final_bad, nan, final_norm)
-    )
-    iterations = jnp.where(final_bad & ~already_failed, state["iterations"] - 1, state["iterations"])
-    final_norm = jnp.where(final_bad, state["last_good_norm"], final_norm)
-    step = state["step"]
+    step, initial = state["step"], state["initial_step"]
     return IdentificationResult(
-        params=unflatten(flat),
-        status=status,
-        iterations=iterations,
-        residual_history=history,
+        params=unflatten(state["last_good"]),
+        status=state["status"],
+        iterations=state["k"],
+        residual_history=state["residual_history"],
         step_history=state["step_history"],
-        initial_residual_norm=norm0,
-        final_residual_norm=final_norm,
+        initial_residual_norm=state["norm0"],
+        final_residual_norm=state["last_good_norm"],
         singular_values=step.singular_values,
         filter_factors=step.filter_factors,
         condition_number=step.condition_number,
         effective_rank=step.effective_rank,
-        initial_condition_number=step0.condition_number,
+        initial_condition_number=initial.condition_number,
+        projected_residual=step.projected_residual,
+        projected_deviation=step.projected_deviation,
+        initial_singular_values=initial.singular_values,
+        initial_projected_residual=initial.projected_residual,
     )
 
 
@@ -243,11 +269,19 @@ def base_parameter_indices(
     """
     params = manipulator.nominal_parameters()
     measurement = Measurement(dof=dof, tool_point=manipulator.measurement_point)
+    # The rows of the 6-DOF Jacobian: one compiled Jacobian serves every measurement.
+    six = _six_dof_jacobian(manipulator, n_poses, seed)
+    rows = six.jacobian[:, jnp.asarray(measurement.components), :] * measurement.weights[None, :, None]
+    report = identifiability(rows.reshape(-1, rows.shape[-1]), parameter_names(params))
+    return report.base_indices
+
+
+@functools.lru_cache(maxsize=32)
+def _six_dof_jacobian(manipulator: AbstractManipulator, n_poses: int, seed: int):
+    params = manipulator.nominal_parameters()
     tasks = sample_tasks(manipulator, jax.random.PRNGKey(seed), n_poses)
     q = inverse_kinematics(manipulator, params, tasks).actuators
-    jac = identification_jacobian(manipulator, params, q, measurement)
-    report = identifiability(jac.weighted(measurement), parameter_names(params))
-    return report.base_indices
+    return identification_jacobian(manipulator, params, q, Measurement(dof=6, tool_point=manipulator.measurement_point))
 
 
 def status_names(status) -> np.ndarray:

@@ -26,11 +26,14 @@ class IdentificationJacobian(eqx.Module):
       respect to each flat parameter (m or rad) asked for (all by default).
     - `prediction`: (N, dof) measured components the model predicts, m and rad.
     - `converged`: (N,) whether forward kinematics converged at each pose.
+    - `configuration`: (N, n_configuration) the forward-kinematic solutions (a warm start
+      for the next evaluation nearby).
     """
 
     jacobian: jax.Array
     prediction: jax.Array
     converged: jax.Array
+    configuration: jax.Array
 
     def weighted(self, measurement: Measurement):
         """The stacked, weighted Jacobian (N * dof, n_params): each row divided by its std."""
@@ -72,26 +75,34 @@ def identification_jacobian(
     actuators,
     measurement: Measurement,
     columns: tuple = None,
+    initial_configurations=None,
 ) -> IdentificationJacobian:
     """Identification Jacobian at actuator inputs ``actuators`` (N, n_actuators), m.
 
     Differentiates with respect to the flat vector of ``params`` (see
     :func:`jaxcal.parameter_names` for its order), or only with respect to its entries
     ``columns`` (a tuple of flat indices, for example a base parameter set), which costs one
-    forward pass per column. Jit- and vmap-compatible.
+    forward pass per column. ``initial_configurations`` (N, n_configuration) warm-start the
+    forward kinematics of each pose (the home configuration by default). Jit- and
+    vmap-compatible.
     """
     actuators = _check_actuator_batch(manipulator, actuators)
     flat, unflatten = flatten_parameters(params)
     index = jnp.arange(flat.shape[0]) if columns is None else jnp.asarray(columns)
 
-    def measured(selected, q):
-        fk = forward_kinematics(manipulator, unflatten(flat.at[index].set(selected)), q)
+    if initial_configurations is None:
+        initial_configurations = jnp.broadcast_to(
+            manipulator.home_configuration(), (actuators.shape[0], manipulator.n_configuration)
+        )
+
+    def measured(selected, q, start):
+        fk = forward_kinematics(manipulator, unflatten(flat.at[index].set(selected)), q, start)
         prediction = measurement.measure(fk.pose)
-        return prediction, (prediction, fk.converged)
+        return prediction, (prediction, fk.converged, fk.configuration)
 
-    def one(q):
-        jac, (prediction, converged) = jax.jacfwd(measured, has_aux=True)(flat[index], q)
-        return jac, prediction, converged
+    def one(q, start):
+        jac, aux = jax.jacfwd(measured, has_aux=True)(flat[index], q, start)
+        return (jac, *aux)
 
-    jac, prediction, converged = jax.vmap(one)(actuators)
-    return IdentificationJacobian(jac, prediction, converged)
+    jac, prediction, converged, configuration = jax.vmap(one)(actuators, initial_configurations)
+    return IdentificationJacobian(jac, prediction, converged, jax.lax.stop_gradient(configuration))

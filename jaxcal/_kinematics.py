@@ -101,7 +101,9 @@ def forward_kinematics(
     - `params`: its geometric parameters (a pytree of arrays, SI units).
     - `actuators`: (n_actuators,) actuator inputs, m, or (N, n_actuators) for a batch (the
       result then has a leading axis N).
-    - `initial_configuration`: Newton's warm start; the home configuration by default.
+    - `initial_configuration`: Newton's warm start (n_configuration,), or one per pose
+      (N, n_configuration) for a batch; the home configuration by default. A nearby solution
+      (the previous iterate's, the nominal model's) cuts the Newton iterations by half or more.
     - `options`: Newton iteration limits.
 
     Returns a :class:`ForwardKinematicsResult`. Differentiable with respect to ``actuators`` and
@@ -111,6 +113,10 @@ def forward_kinematics(
         actuators, manipulator.n_actuators, f"actuators {manipulator.actuator_names}", manipulator
     )
     if actuators.ndim == 2:
+        if initial_configuration is not None and jnp.ndim(initial_configuration) == 2:
+            return jax.vmap(
+                lambda q, c: forward_kinematics(manipulator, params, q, c, options)
+            )(actuators, initial_configuration)
         return jax.vmap(
             lambda q: forward_kinematics(manipulator, params, q, initial_configuration, options)
         )(actuators)

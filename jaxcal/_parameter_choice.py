@@ -37,9 +37,15 @@ def linearised_curves(jacobian, residual, filter_factor_grid):
     u, s, _ = jnp.linalg.svd(jacobian, full_matrices=False)
     beta = u.T @ residual
     outside = jnp.maximum(residual @ residual - beta @ beta, 0.0)
-    f = filter_factor_grid(s)
+    return spectral_curves(s, beta, outside, filter_factor_grid)
+
+
+def spectral_curves(singular_values, beta, outside, filter_factor_grid):
+    """:func:`linearised_curves` from the SVD coordinates of the problem: singular values
+    ``s`` (n,), ``beta = U^T r`` (n,) and ``outside = |r_perp|^2``."""
+    f = filter_factor_grid(singular_values)
     rho = jnp.sum(((1.0 - f) * beta) ** 2, axis=-1) + outside
-    inverse_s = jnp.where(s > 0, 1.0 / jnp.where(s > 0, s, 1.0), 0.0)
+    inverse_s = jnp.where(singular_values > 0, 1.0 / jnp.where(singular_values > 0, singular_values, 1.0), 0.0)
     eta = jnp.sum((f * beta * inverse_s) ** 2, axis=-1)
     return rho, eta, jnp.sum(f, axis=-1)
 

@@ -45,6 +45,10 @@ class LinearStep(eqx.Module):
     - `singular_values`: (n,) of ``J``, descending.
     - `condition_number`: ``s_max / s_min`` of ``J`` (inf when ``s_min = 0``).
     - `effective_rank`: ``sum(f_i)``, the trace of the resolution matrix.
+    - `projected_residual`: (n,) ``U^T r``, the residual in the left singular basis.
+    - `projected_deviation`: (n,) ``V^T x``, the regularised deviation in the right singular
+      basis (zero without one). With the residual norm these give the whole linearised
+      problem in its SVD coordinates, which is what the parameter-choice rules read.
     """
 
     step: jax.Array
@@ -52,6 +56,8 @@ class LinearStep(eqx.Module):
     singular_values: jax.Array
     condition_number: jax.Array
     effective_rank: jax.Array
+    projected_residual: jax.Array
+    projected_deviation: jax.Array
 
 
 def _condition(s):
@@ -80,9 +86,9 @@ class AbstractSolver(eqx.Module):
         u, s, vt = jnp.linalg.svd(jacobian, full_matrices=False)
         f = self.filter_factors(s)
         step = filtered_solution(u, s, vt, residual, f)
-        if deviation is not None:
-            step = step - vt.T @ ((1.0 - f) * (vt @ deviation))
-        return LinearStep(step, f, s, _condition(s), jnp.sum(f))
+        projected_deviation = jnp.zeros_like(s) if deviation is None else vt @ deviation
+        step = step - vt.T @ ((1.0 - f) * projected_deviation)
+        return LinearStep(step, f, s, _condition(s), jnp.sum(f), u.T @ residual, projected_deviation)
 
 
 class LeastSquares(AbstractSolver):
@@ -92,11 +98,10 @@ class LeastSquares(AbstractSolver):
         return jnp.ones_like(singular_values)
 
     def solve(self, jacobian, residual, deviation=None) -> LinearStep:
-        del deviation  # nothing is regularised
-        s = jnp.linalg.svd(jacobian, compute_uv=False)
+        svd = AbstractSolver.solve(self, jacobian, residual, deviation)  # for the diagnostics
+        # Nothing is regularised (f = 1): the deviation does not enter the step.
         step = jnp.linalg.solve(jacobian.T @ jacobian, jacobian.T @ residual)
-        f = self.filter_factors(s)
-        return LinearStep(step, f, s, _condition(s), jnp.sum(f))
+        return eqx.tree_at(lambda linear: linear.step, svd, step)
 
 
 class Ridge(AbstractSolver):
@@ -135,3 +140,64 @@ class TruncatedSVD(AbstractSolver):
     def filter_factors(self, singular_values):
         index = jnp.arange(singular_values.shape[0])
         return (index < self.truncation_rank).astype(singular_values.dtype)
+
+
+#: Method codes of a :class:`StackedSolver`.
+LEAST_SQUARES, RIDGE, TRUNCATED_SVD = 0, 1, 2
+
+
+class StackedSolver(AbstractSolver):
+    """A stack of least-squares, ridge and truncated-SVD solvers in one pytree.
+
+    One vmapped identification over a ``StackedSolver`` runs any mix of methods and parameters
+    in a single compiled program (see :func:`stack_solvers`), where separate stacks of
+    :class:`Ridge` and :class:`TruncatedSVD` would compile one program each. Each entry
+    behaves exactly like the solver it was made from.
+
+    **Fields:**
+
+    - `method`: (G,) ``LEAST_SQUARES``, ``RIDGE`` or ``TRUNCATED_SVD``.
+    - `ridge_parameter`: (G,) ``mu`` of the ridge entries (ignored by the others).
+    - `truncation_rank`: (G,) ``k`` of the truncated-SVD entries (ignored by the others).
+    """
+
+    method: jax.Array
+    ridge_parameter: jax.Array
+    truncation_rank: jax.Array
+
+    def filter_factors(self, singular_values):
+        ridge = Ridge(self.ridge_parameter).filter_factors(singular_values)
+        truncated = TruncatedSVD(self.truncation_rank).filter_factors(singular_values)
+        ones = jnp.ones_like(singular_values)
+        return jnp.where(self.method == RIDGE, ridge, jnp.where(self.method == TRUNCATED_SVD, truncated, ones))
+
+    def solve(self, jacobian, residual, deviation=None) -> LinearStep:
+        regularised = AbstractSolver.solve(self, jacobian, residual, deviation)
+        # Least squares by its own normal equations, as LeastSquares solves it.
+        normal = jnp.linalg.solve(jacobian.T @ jacobian, jacobian.T @ residual)
+        step = jnp.where(self.method == LEAST_SQUARES, normal, regularised.step)
+        return eqx.tree_at(lambda linear: linear.step, regularised, step)
+
+
+def stack_solvers(solvers) -> StackedSolver:
+    """One :class:`StackedSolver` (G,) from a sequence of solvers, each a single solver or a
+    stack (``Ridge(grid)``), in order: ``stack_solvers([LeastSquares(), Ridge(mus),
+    TruncatedSVD(ks)])`` has ``1 + len(mus) + len(ks)`` entries."""
+    methods, ridge, rank = [], [], []
+    for solver in solvers:
+        if isinstance(solver, StackedSolver):
+            methods.append(solver.method), ridge.append(solver.ridge_parameter), rank.append(solver.truncation_rank)
+            continue
+        if isinstance(solver, LeastSquares):
+            size, code = 1, LEAST_SQUARES
+        elif isinstance(solver, Ridge):
+            size, code = solver.ridge_parameter.size, RIDGE
+        elif isinstance(solver, TruncatedSVD):
+            size, code = solver.truncation_rank.size, TRUNCATED_SVD
+        else:
+            raise TypeError(f"cannot stack a {type(solver).__name__}; only LeastSquares, Ridge and TruncatedSVD")
+        methods.append(jnp.full(size, code, jnp.int32))
+        ridge.append(solver.ridge_parameter.reshape(-1) if code == RIDGE else jnp.zeros(size))
+        rank.append(solver.truncation_rank.reshape(-1) if code == TRUNCATED_SVD else jnp.zeros(size, jnp.int32))
+    return StackedSolver(jnp.concatenate(methods), jnp.concatenate(ridge).astype(jnp.float64),
+                         jnp.concatenate(rank).astype(jnp.int32))

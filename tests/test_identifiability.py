@@ -2,7 +2,6 @@
 each expected redundancy is derived from the geometry (not read off the code)."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 

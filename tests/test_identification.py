@@ -193,3 +193,82 @@ def test_bad_calibration_arguments_are_named():
         jaxcal.calibrate(manipulator, measurement, data, method="tsvd", parameter=40)
     with pytest.raises(jaxcal.JaxcalInputError, match=r"shape \(N, 5\)"):
         jaxcal.calibrate(manipulator, jaxcal.Measurement(dof=5), data, method="ls")
+    with pytest.raises(jaxcal.JaxcalInputError, match="max_iterations must be >= 1"):
+        jaxcal.calibrate(manipulator, measurement, data, method="ls", max_iterations=0)
+
+
+def test_one_batch_of_mixed_solvers_equals_separate_identifications():
+    manipulator, _, measurement, data, _, _ = _case("3prs", 6, 10)
+    base = jaxcal.resolve_base(manipulator, measurement, "complete")
+    solvers = [jaxcal.LeastSquares(), jaxcal.Ridge(1e-6), jaxcal.TruncatedSVD(30)]
+    batch = jaxcal.identify_batch(
+        manipulator, measurement, jaxcal.repeat_data(data, 3), jaxcal.stack_solvers(solvers), base
+    )
+    for i, solver in enumerate(solvers):
+        single = jaxcal.identify(manipulator, measurement, data, solver, base)
+        flat_batch = jaxcal.flatten_parameters(jax.tree_util.tree_map(lambda a: a[i], batch.params))[0]
+        np.testing.assert_allclose(flat_batch, jaxcal.flatten_parameters(single.params)[0], rtol=0, atol=1e-12)
+        assert int(batch.status[i]) == int(single.status) == jaxcal.CONVERGED
+        assert int(batch.iterations[i]) == int(single.iterations)
+
+
+def test_holdout_by_zero_row_weights_equals_the_training_subset():
+    from jaxcal._calibration import _masked, holdout_mask
+
+    manipulator, _, measurement, data, _, _ = _case("3prs", 5, 11)
+    base = jaxcal.resolve_base(manipulator, measurement, "complete")
+    train, _ = holdout_mask(data.n_poses)
+    solver = jaxcal.TruncatedSVD(30)
+    masked = jaxcal.identify(manipulator, measurement, _masked(data, train), solver, base)
+    subset = jaxcal.identify(manipulator, measurement, data.subset(np.flatnonzero(train)), solver, base)
+    np.testing.assert_allclose(jaxcal.flatten_parameters(masked.params)[0],
+                               jaxcal.flatten_parameters(subset.params)[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(masked.final_residual_norm, subset.final_residual_norm, rtol=1e-10)
+
+
+def test_rules_read_from_the_pilot_equal_an_explicit_linearisation():
+    # rule_choices works in the SVD coordinates the pilot's last iteration left; here the same
+    # problem is built by hand: Jacobian and residual at the pilot's parameters, columns scaled
+    # by their norms at the nominal ones, right-hand side r + J x.
+    from jaxcal._calibration import measured_rows, rule_choices
+    from jaxcal._identification import _weighted_problem
+    from jaxcal._parameter_choice import linearised_curves, ridge_filter_grid, tsvd_filter_grid
+
+    manipulator, _, measurement, data, _, _ = _case("3prs", 5, 12)
+    base = jaxcal.resolve_base(manipulator, measurement, "complete")
+    pilot = jaxcal.identify(manipulator, measurement, data, jaxcal.TruncatedSVD(32), base)
+    assert bool(pilot.converged)
+    grids = {"re": jnp.logspace(-12, 0, 7), "tsvd": jnp.arange(1, 34)}
+    curves = rule_choices(pilot, grids, measured_rows(measurement, data))
+    nominal, unflatten = jaxcal.flatten_parameters(manipulator.nominal_parameters())
+    flat, _ = jaxcal.flatten_parameters(pilot.params)
+    jacobian0, _, _, _ = _weighted_problem(manipulator, measurement, data, nominal, unflatten, base)
+    scale = np.linalg.norm(np.asarray(jacobian0), axis=0)
+    jacobian, residual, _, _ = _weighted_problem(manipulator, measurement, data, flat, unflatten, base)
+    jacobian = jacobian / scale
+    rhs = residual + jacobian @ ((flat - nominal)[jnp.asarray(base)] * scale)
+    for method, filters in (("re", ridge_filter_grid(grids["re"])), ("tsvd", tsvd_filter_grid(grids["tsvd"]))):
+        rho, eta, _ = linearised_curves(jacobian, rhs, filters)
+        # Keeping the direction below the numerical rank (k = 33) is rounding noise, which
+        # the rules never choose: compare the rest.
+        keep = slice(None) if method == "re" else slice(0, 32)
+        np.testing.assert_allclose(curves[method]["residual_norm"][keep], np.sqrt(rho)[keep], rtol=1e-9)
+        np.testing.assert_allclose(curves[method]["solution_norm"][keep], np.sqrt(eta)[keep], rtol=1e-7)
+    assert int(curves["tsvd"]["numerical_rank"]) == 32
+
+
+def test_compare_methods_chooses_what_choose_parameter_chooses():
+    manipulator, true, measurement, data, targets, before = _case("3prs", 5, 13)
+    base = jaxcal.resolve_base(manipulator, measurement, "complete")
+    grids = {"re": jnp.logspace(-12, 0, 7), "tsvd": jnp.arange(24, 34)}
+    report = jaxcal.compare_methods(manipulator, measurement, data, true, base, targets, grids)
+    assert report["before"]["max_position_error_m"] == pytest.approx(float(jnp.max(before.position_error)), rel=1e-9)
+    for method in ("re", "tsvd"):
+        for rule in jaxcal.RULES:
+            choice = jaxcal.choose_parameter(manipulator, measurement, data, method, rule, base, grids[method])
+            assert report[method][rule]["index"] == choice["index"], (method, rule)
+        index = report[method]["gcv"]["index"]
+        chosen = jax.tree_util.tree_map(lambda a: a[index], report[method]["sweep"].params)
+        errors = jaxcal.output_errors(manipulator, chosen, true, targets)
+        assert report[method]["errors"]["max_position_error_m"][index] == pytest.approx(
+            float(jnp.max(errors.position_error)), rel=1e-9)

@@ -95,3 +95,20 @@ def test_jacobian_rejects_a_single_pose_without_batch_axis():
         jaxcal.identification_jacobian(
             manipulator, manipulator.nominal_parameters(), jnp.zeros(3), jaxcal.Measurement()
         )
+
+
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_a_warm_started_jacobian_equals_the_cold_one(name):
+    # Identification warm-starts forward kinematics from the previous iterate's solutions:
+    # the root, and so the Jacobian, must not depend on where Newton started.
+    manipulator = jaxcal.get_model(name)
+    nominal = manipulator.nominal_parameters()
+    params = perturbed_parameters(nominal, jax.random.PRNGKey(21))
+    measurement = jaxcal.Measurement(dof=6, tool_point=manipulator.measurement_point)
+    q = _poses(manipulator, nominal, 8, 22)
+    nearby = jaxcal.forward_kinematics(manipulator, nominal, q).configuration
+    cold = jaxcal.identification_jacobian(manipulator, params, q, measurement)
+    warm = jaxcal.identification_jacobian(manipulator, params, q, measurement, initial_configurations=nearby)
+    assert bool(cold.converged.all()) and bool(warm.converged.all())
+    np.testing.assert_allclose(warm.configuration, cold.configuration, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(warm.jacobian, cold.jacobian, rtol=0, atol=1e-10 * float(jnp.max(jnp.abs(cold.jacobian))))

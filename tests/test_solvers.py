@@ -69,3 +69,29 @@ def test_least_squares_fails_visibly_on_a_rank_deficient_matrix(problem):
     assert float(step.condition_number) > 1e12
     tsvd = jaxcal.TruncatedSVD(5).solve(deficient, residual)
     assert float(jnp.max(jnp.abs(tsvd.step))) < 1e3
+
+
+def test_a_stacked_solver_solves_each_entry_like_its_own_solver(problem):
+    jacobian, residual = problem
+    x = jnp.linspace(-1.0, 1.0, 6)
+    solvers = [jaxcal.LeastSquares(), jaxcal.Ridge(1e-3), jaxcal.TruncatedSVD(4), jaxcal.Ridge(0.5)]
+    stacked = jaxcal.stack_solvers(solvers)
+    assert stacked.method.shape == (4,)
+    steps = jax.vmap(lambda s: s.solve(jacobian, residual, x))(stacked)
+    for i, solver in enumerate(solvers):
+        expected = solver.solve(jacobian, residual, x)
+        np.testing.assert_allclose(steps.step[i], expected.step, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(steps.filter_factors[i], expected.filter_factors, rtol=1e-12)
+    with pytest.raises(TypeError, match="cannot stack"):
+        jaxcal.stack_solvers([object()])
+
+
+def test_the_step_carries_the_problem_in_svd_coordinates(problem):
+    jacobian, residual = problem
+    x = jnp.linspace(-1.0, 1.0, 6)
+    step = jaxcal.TruncatedSVD(5).solve(jacobian, residual, x)
+    u, s, vt = np.linalg.svd(np.asarray(jacobian), full_matrices=False)
+    # Singular vectors are defined up to sign: compare the products that do not depend on it.
+    np.testing.assert_allclose(step.projected_residual * step.projected_deviation,
+                               (u.T @ np.asarray(residual)) * (vt @ np.asarray(x)), rtol=1e-9)
+    np.testing.assert_allclose(np.abs(step.projected_residual), np.abs(u.T @ np.asarray(residual)), rtol=1e-9)

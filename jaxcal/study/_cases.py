@@ -3,12 +3,12 @@
 import zlib
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from .._calibration import compare_rules, make_solver, resolve_base
-from .._evaluation import output_errors
+from .._calibration import compare_methods, resolve_base
 from .._identifiability import identifiability
-from .._identification import STATUS_NAMES, identify
+from .._identification import STATUS_NAMES
 from .._jacobian import identification_jacobian
 from .._kinematics import inverse_kinematics, sample_tasks, task_grid
 from .._manipulator import parameter_names
@@ -25,9 +25,8 @@ def case_key(seed: int, model: str):
     return jax.random.fold_in(jax.random.PRNGKey(seed), zlib.crc32(model.encode()))
 
 
-def _errors_summary(errors):
-    summary = errors.summary()
-    return {k: v for k, v in summary.items() if k != "all_targets_ok"}
+def _without_ok(statistics: dict) -> dict:
+    return {k: v for k, v in statistics.items() if k != "all_targets_ok"}
 
 
 def run_case(manipulator, dof: int, settings, progress=lambda message: None) -> dict:
@@ -48,44 +47,39 @@ def run_case(manipulator, dof: int, settings, progress=lambda message: None) -> 
         raise RuntimeError(f"{manipulator.name}: the simulated machine missed a pose")
     targets = task_grid(manipulator, settings.points_for(manipulator.name))
     base = resolve_base(manipulator, measurement, "complete")
-    options = {"max_iterations": settings.max_iterations}
-    before = output_errors(manipulator, nominal, true, targets)
-
-    progress(f"{manipulator.name}, {dof}-DOF: least squares")
-    ls = identify(manipulator, measurement, data, make_solver("ls"), base, **options)
-    results = {
-        "ls": {
-            "identification": ls,
-            "parameter": None,
-            "errors": _errors_summary(output_errors(manipulator, ls.params, true, targets)),
-        }
-    }
     grids = {
         "re": np.logspace(-14.0, 2.0, settings.ridge_grid_size),
         "tsvd": np.arange(1, len(base) + 1),
     }
+    progress(
+        f"{manipulator.name}, {dof}-DOF: LS, RE over {grids['re'].size} mu and TSVD over "
+        f"{grids['tsvd'].size} k (each also on the holdout poses), one vmapped identification"
+    )
+    comparison = compare_methods(
+        manipulator, measurement, data, true, base, targets, grids, max_iterations=settings.max_iterations
+    )
+    results = {"ls": {**comparison["ls"], "parameter": None, "errors": _without_ok(comparison["ls"]["errors"])}}
     for method in ("re", "tsvd"):
-        progress(f"{manipulator.name}, {dof}-DOF: {method} over {grids[method].size} values, vmapped")
-        comparison = compare_rules(
-            manipulator, measurement, data, true, method, base, targets, grids[method], **options
-        )
-        index = comparison[DEFAULT_RULE]["index"]
-        chosen = jax.tree_util.tree_map(lambda a: a[index], comparison["sweep"])
+        report = comparison[method]
+        index = report[DEFAULT_RULE]["index"]
         results[method] = {
-            "identification": chosen,
-            "parameter": comparison[DEFAULT_RULE]["value"],
-            "errors": _errors_summary(output_errors(manipulator, chosen.params, true, targets)),
-            "comparison": comparison,
+            "identification": jax.tree_util.tree_map(lambda a: a[index], report["sweep"]),
+            "parameter": report[DEFAULT_RULE]["value"],
+            "errors": {k: float(v[index]) for k, v in _without_ok(report["errors"]).items()},
+            "comparison": report,
         }
 
-    # Singular values of the identification Jacobian at the nominal geometry (complete set).
+    # Singular values of the identification Jacobian at the nominal geometry (complete set),
+    # under this measurement and under 6-DOF measurement of the same poses.
+    progress(f"{manipulator.name}, {dof}-DOF: singular value spectra")
     tasks = sample_tasks(manipulator, jax.random.fold_in(data_key, 99), settings.n_poses)
     q = inverse_kinematics(manipulator, nominal, tasks).actuators
-    jac = identification_jacobian(manipulator, nominal, q, measurement)
-    report = identifiability(jac.weighted(measurement), parameter_names(nominal))
     six = Measurement(dof=6, tool_point=manipulator.measurement_point)
     jac6 = identification_jacobian(manipulator, nominal, q, six)
     report6 = identifiability(jac6.weighted(six), parameter_names(nominal))
+    components = list(six.components.index(c) for c in measurement.components)
+    rows = jac6.jacobian[:, jnp.asarray(components), :] * measurement.weights[None, :, None]
+    report = identifiability(rows.reshape(-1, rows.shape[-1]), parameter_names(nominal))
     return {
         "model": manipulator.name,
         "dof": dof,
@@ -94,7 +88,7 @@ def run_case(manipulator, dof: int, settings, progress=lambda message: None) -> 
         "data": data,
         "targets": targets,
         "base": base,
-        "before": _errors_summary(before),
+        "before": _without_ok(comparison["before"]),
         "results": results,
         "identifiability": report,
         "six_dof_identifiability": report6,

@@ -19,12 +19,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import SingleDeviceSharding
 
-from .._calibration import _linearised_choice, make_solver, resolve_base
-from .._evaluation import output_errors
-from .._identification import identify
+from .._calibration import identify_batch, make_solver, measured_rows, pilot_rank, resolve_base, rule_choices
+from .._evaluation import output_error_statistics
 from .._measurement import Measurement
 from .._simulation import perturb_parameters, simulate_measurements
-from .._solvers import TruncatedSVD
+from .._solvers import LeastSquares, TruncatedSVD, stack_solvers
 
 METHODS = ("ls", "re", "tsvd")
 
@@ -75,28 +74,26 @@ def _simulate(manipulator, measurement, settings_tuple, keys):
 
 
 @eqx.filter_jit
-def _identify_all(manipulator, measurement, base, max_iterations, data, solvers):
-    return jax.vmap(
-        lambda d, s: identify(manipulator, measurement, d, s, base, max_iterations=max_iterations)
-    )(data, solvers)
+def _gcv_values(measurement, grids, data, pilots):
+    def one(d, pilot):
+        curves = rule_choices(pilot, grids, measured_rows(measurement, d))
+        return {method: grid[curves[method]["gcv"]] for method, grid in grids.items()}
+
+    return jax.vmap(one)(data, pilots)
 
 
-@eqx.filter_jit
-def _gcv_values(manipulator, measurement, method, base, grid, data, references):
-    def one(d, reference):
-        choice = _linearised_choice(manipulator, measurement, d, method, grid, base, reference)
-        return grid[choice["gcv"]]
-
-    return jax.vmap(one)(data, references)
+def _identify(manipulator, measurement, base, iterations):
+    return lambda data, solvers: identify_batch(
+        manipulator, measurement, data, solvers, base, max_iterations=iterations
+    )
 
 
-@eqx.filter_jit
-def _max_errors(manipulator, targets, params, true):
-    def one(p, t):
-        errors = output_errors(manipulator, p, t, targets)
-        return errors.position_error.max(), errors.orientation_error.max()
+def _statistics(manipulator, targets):
+    return lambda params, true: output_error_statistics(manipulator, params, true, targets)
 
-    return jax.vmap(one)(params, true)
+
+def _tile(tree, count: int):
+    return jax.tree_util.tree_map(lambda a: jnp.concatenate([a] * count), tree)
 
 
 def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets, methods=METHODS) -> dict:
@@ -109,37 +106,34 @@ def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets, meth
         tool_point=manipulator.measurement_point,
     )
     base = resolve_base(manipulator, measurement, "complete")
-    pilot_rank = len(resolve_base(manipulator, measurement, "measured"))
-    keys = jax.random.split(key, trials)
-    keys = _pad(keys)
+    keys = _pad(jax.random.split(key, trials))
     count = keys.shape[0]
     settings_tuple = (settings.n_poses, settings.length_error, settings.angle_error)
     true, data, ok = _on_devices(_simulate, (manipulator, measurement, settings_tuple), (keys,))
-    nominal = manipulator.nominal_parameters()
-    stacked_nominal = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), nominal)
-    before, _ = _on_devices(_max_errors, (manipulator, targets), (stacked_nominal, true))
-    out = {"before": before, "simulation_ok": ok}
-    tsvd = lambda k: TruncatedSVD(jnp.full(count, k) if jnp.ndim(k) == 0 else k)  # noqa: E731
-    iterations = settings.max_iterations
-    pilot = _on_devices(_identify_all, (manipulator, measurement, base, iterations), (data, tsvd(pilot_rank)))
-    references = jax.tree_util.tree_map(
-        lambda a, b: jnp.where(pilot.diverged.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
-        stacked_nominal, pilot.params,
+    identify_all = _identify(manipulator, measurement, base, settings.max_iterations)
+    pilot_solvers = stack_solvers([TruncatedSVD(jnp.full(count, pilot_rank(manipulator, measurement, base)))])
+    pilot = _on_devices(identify_all, (), (data, pilot_solvers))
+    grids = {
+        m: jnp.logspace(-14.0, 2.0, settings.ridge_grid_size) if m == "re" else jnp.arange(1, len(base) + 1)
+        for m in methods if m != "ls"
+    }
+    values = _on_devices(_gcv_values, (measurement, grids), (data, pilot)) if grids else {}
+    # Every method's identification of every trial in one batch (method-major).
+    solvers = stack_solvers(
+        [stack_solvers([LeastSquares()] * count) if m == "ls" else make_solver(m, values[m]) for m in methods]
     )
-    grids = {"re": jnp.logspace(-14.0, 2.0, settings.ridge_grid_size), "tsvd": jnp.arange(1, len(base) + 1)}
-    for method in methods:
-        if method == "ls":
-            solvers = make_solver("ls")
-        else:
-            values = _on_devices(
-                _gcv_values, (manipulator, measurement, method, base, grids[method]), (data, references)
-            )
-            solvers = make_solver(method, values)
-        result = _on_devices(_identify_all, (manipulator, measurement, base, iterations), (data, solvers))
-        position, orientation = _on_devices(_max_errors, (manipulator, targets), (result.params, true))
-        out[method] = jnp.where(result.diverged, jnp.inf, position)
-        out[f"{method}_orientation"] = jnp.where(result.diverged, jnp.inf, orientation)
-        out[f"{method}_converged"] = result.converged
+    result = _on_devices(identify_all, (), (_tile(data, len(methods)), solvers))
+    nominal = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), manipulator.nominal_parameters())
+    params = jax.tree_util.tree_map(lambda n, p: jnp.concatenate([n, p]), nominal, result.params)
+    statistics = _on_devices(_statistics(manipulator, targets), (), (params, _tile(true, len(methods) + 1)))
+    position, orientation = statistics["max_position_error_m"], statistics["max_orientation_error_rad"]
+    out = {"before": position[:count], "simulation_ok": ok}
+    for i, method in enumerate(methods):
+        block = slice((i + 1) * count, (i + 2) * count)
+        diverged = result.diverged[i * count : (i + 1) * count]
+        out[method] = jnp.where(diverged, jnp.inf, position[block])
+        out[f"{method}_orientation"] = jnp.where(diverged, jnp.inf, orientation[block])
+        out[f"{method}_converged"] = result.converged[i * count : (i + 1) * count]
     return {name: np.asarray(value)[:trials] for name, value in out.items()}
 
 
