@@ -36,6 +36,17 @@ def _max_position_error(manipulator, params, true, targets):
     return float(jnp.max(errors.position_error))
 
 
+def _calibrated_cut_ninety_percent(case, method, rule="gcv"):
+    """Calibrate ``case`` (a :func:`_case` tuple) and check it converged and cut the maximum
+    position error by at least 90 %; returns the calibration result."""
+    manipulator, true, measurement, data, targets, before = case
+    result = jaxcal.calibrate(manipulator, measurement, data, method=method, rule=rule)
+    assert bool(result.identification.converged)
+    after = _max_position_error(manipulator, result.identification.params, true, targets)
+    assert after <= 0.1 * float(jnp.max(before.position_error))
+    return result
+
+
 @pytest.mark.parametrize("name", MODEL_NAMES)
 def test_noise_free_least_squares_recovers_the_truth(name):
     # The 3-PRS's redundancies are exact, so errors on every parameter are recovered up to
@@ -70,11 +81,7 @@ def test_noise_free_tracker_with_errors_everywhere_is_left_with_second_order_err
 @pytest.mark.parametrize("name", MODEL_NAMES)
 @pytest.mark.parametrize("method", ["ls", "re", "tsvd"])
 def test_six_dof_all_methods_cut_the_error_by_ninety_percent(name, method):
-    manipulator, true, measurement, data, targets, before = _case(name, 6, 2)
-    result = jaxcal.calibrate(manipulator, measurement, data, method=method, rule="gcv")
-    assert bool(result.identification.converged)
-    after = _max_position_error(manipulator, result.identification.params, true, targets)
-    assert after <= 0.1 * float(jnp.max(before.position_error))
+    _calibrated_cut_ninety_percent(_case(name, 6, 2), method)
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
@@ -93,24 +100,16 @@ def test_five_dof_least_squares_is_reported_as_failed(name):
 @pytest.mark.parametrize("name", MODEL_NAMES)
 @pytest.mark.parametrize("method", ["re", "tsvd"])
 def test_five_dof_regularised_methods_with_automatic_parameters_cut_ninety_percent(name, method):
-    manipulator, true, measurement, data, targets, before = _case(name, 5, 3)
-    result = jaxcal.calibrate(manipulator, measurement, data, method=method, rule="gcv")
-    assert bool(result.identification.converged)
-    after = _max_position_error(manipulator, result.identification.params, true, targets)
-    assert after <= 0.1 * float(jnp.max(before.position_error))
+    _calibrated_cut_ninety_percent(_case(name, 5, 3), method)
 
 
 @pytest.mark.parametrize("rule", jaxcal.RULES)
 @pytest.mark.parametrize("method", ["re", "tsvd"])
 def test_every_rule_gives_a_working_calibration_under_five_dof(rule, method):
-    manipulator, true, measurement, data, targets, before = _case("3prs", 5, 4)
-    result = jaxcal.calibrate(manipulator, measurement, data, method=method, rule=rule)
+    result = _calibrated_cut_ninety_percent(_case("3prs", 5, 4), method, rule)
     assert result.rule == rule
     grid = jaxcal.default_grid(method, len(result.base_indices))
     assert result.parameter in np.asarray(grid).tolist()
-    assert bool(result.identification.converged)
-    after = _max_position_error(manipulator, result.identification.params, true, targets)
-    assert after <= 0.1 * float(jnp.max(before.position_error))
 
 
 def test_sweep_equals_the_loop():

@@ -109,5 +109,7 @@ def test_notebook_runs(tmp_path):
     assert all(cell.get("execution_count") for cell in code)  # every cell ran
     outputs = [o for cell in code for o in cell.get("outputs", [])]
     assert not [o for o in outputs if o.output_type == "error"]
-    # The summary cells print their results.
+    # The summary cells print their results, and the two figure cells show their plots.
     assert any(o.output_type == "stream" and "max position error" in o.get("text", "") for o in outputs)
+    images = [o for o in outputs if o.output_type == "display_data" and "image/png" in o.get("data", {})]
+    assert len(images) >= 2
