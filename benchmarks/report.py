@@ -213,34 +213,12 @@ def table_rows(results: dict) -> list:
             "",
         )
     )
-    for point in w["W4"]["poses"]:
-        rows.append(
-            (
-                "W4 vs N",
-                f"Jacobian N={point['n_poses']}",
-                _s(point["jaxcal_s"]),
-                _s(point["jaxcal_compile_s"]),
-                _s(point["baseline_s"]),
-                f"{point['speedup']:.3g}x",
-                "-",
-                "-",
-                "",
-            )
-        )
-    for point in w["W4"]["grid"]:
-        rows.append(
-            (
-                "W4 vs grid",
-                f"sweep G={point['grid']}",
-                _s(point["jaxcal_s"]),
-                _s(point["jaxcal_compile_s"]),
-                _s(point["baseline_s"]) + "+",
-                f"{point['baseline_s'] / point['jaxcal_s']:.3g}x",
-                "-",
-                "-",
-                f"floor {_s(point['floor_s'])} s",
-            )
-        )
+    scaling = [("W4 vs N", f"Jacobian N={p['n_poses']}", p, "", "") for p in w["W4"]["poses"]]
+    scaling += [("W4 vs grid", f"sweep G={p['grid']}", p, "+", f"floor {_s(p['floor_s'])} s") for p in w["W4"]["grid"]]
+    for workload, case, point, mark, check in scaling:
+        speedup = point["baseline_s"] / point["jaxcal_s"] if mark else point["speedup"]
+        rows.append((workload, case, _s(point["jaxcal_s"]), _s(point["jaxcal_compile_s"]),
+                     _s(point["baseline_s"]) + mark, f"{speedup:.3g}x", "-", "-", check))
     return rows
 
 

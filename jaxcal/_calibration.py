@@ -46,10 +46,11 @@ DEFAULT_RIDGE_GRID = tuple(np.logspace(-14.0, 2.0, 64).tolist())
 HOLDOUT_EVERY = 4
 
 
-def default_grid(method: str, n_base: int):
-    """The grid swept for ``method``: 64 log-spaced mu, or every k from 1 to n_base."""
+def default_grid(method: str, n_base: int, ridge_size: int = 64):
+    """The grid swept for ``method``: ``ridge_size`` log-spaced mu in [1e-14, 1e2]
+    (dimensionless, :data:`DEFAULT_RIDGE_GRID` for 64), or every k from 1 to n_base."""
     if method == "re":
-        return jnp.asarray(DEFAULT_RIDGE_GRID)
+        return jnp.asarray(np.logspace(-14.0, 2.0, ridge_size))
     if method == "tsvd":
         return jnp.arange(1, n_base + 1)
     raise JaxcalInputError(f"method {method!r} has no parameter grid (only 're' and 'tsvd')")

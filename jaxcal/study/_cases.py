@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._calibration import compare_methods, resolve_base
+from .._calibration import compare_methods, default_grid, resolve_base
 from .._identifiability import identifiability
 from .._identification import STATUS_NAMES
 from .._jacobian import identification_jacobian
@@ -47,10 +47,7 @@ def run_case(manipulator, dof: int, settings, progress=lambda message: None) -> 
         raise RuntimeError(f"{manipulator.name}: the simulated machine missed a pose")
     targets = task_grid(manipulator, settings.points_for(manipulator.name))
     base = resolve_base(manipulator, measurement, "complete")
-    grids = {
-        "re": np.logspace(-14.0, 2.0, settings.ridge_grid_size),
-        "tsvd": np.arange(1, len(base) + 1),
-    }
+    grids = {m: np.asarray(default_grid(m, len(base), settings.ridge_grid_size)) for m in ("re", "tsvd")}
     progress(
         f"{manipulator.name}, {dof}-DOF: LS, RE over {grids['re'].size} mu and TSVD over "
         f"{grids['tsvd'].size} k (each also on the holdout poses), one vmapped identification"

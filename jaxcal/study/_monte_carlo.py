@@ -19,7 +19,15 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import SingleDeviceSharding
 
-from .._calibration import identify_batch, make_solver, measured_rows, pilot_rank, resolve_base, rule_choices
+from .._calibration import (
+    default_grid,
+    identify_batch,
+    make_solver,
+    measured_rows,
+    pilot_rank,
+    resolve_base,
+    rule_choices,
+)
 from .._evaluation import output_error_statistics
 from .._measurement import Measurement
 from .._simulation import perturb_parameters, simulate_measurements
@@ -82,14 +90,12 @@ def _gcv_values(measurement, grids, data, pilots):
     return jax.vmap(one)(data, pilots)
 
 
-def _identify(manipulator, measurement, base, iterations):
-    return lambda data, solvers: identify_batch(
-        manipulator, measurement, data, solvers, base, max_iterations=iterations
-    )
+def _identify_stage(manipulator, measurement, base, iterations, data, solvers):
+    return identify_batch(manipulator, measurement, data, solvers, base, max_iterations=iterations)
 
 
-def _statistics(manipulator, targets):
-    return lambda params, true: output_error_statistics(manipulator, params, true, targets)
+def _statistics_stage(manipulator, targets, params, true):
+    return output_error_statistics(manipulator, params, true, targets)
 
 
 def _tile(tree, count: int):
@@ -110,22 +116,19 @@ def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets, meth
     count = keys.shape[0]
     settings_tuple = (settings.n_poses, settings.length_error, settings.angle_error)
     true, data, ok = _on_devices(_simulate, (manipulator, measurement, settings_tuple), (keys,))
-    identify_all = _identify(manipulator, measurement, base, settings.max_iterations)
+    identify_args = (manipulator, measurement, base, settings.max_iterations)
     pilot_solvers = stack_solvers([TruncatedSVD(jnp.full(count, pilot_rank(manipulator, measurement, base)))])
-    pilot = _on_devices(identify_all, (), (data, pilot_solvers))
-    grids = {
-        m: jnp.logspace(-14.0, 2.0, settings.ridge_grid_size) if m == "re" else jnp.arange(1, len(base) + 1)
-        for m in methods if m != "ls"
-    }
+    pilot = _on_devices(_identify_stage, identify_args, (data, pilot_solvers))
+    grids = {m: default_grid(m, len(base), settings.ridge_grid_size) for m in methods if m != "ls"}
     values = _on_devices(_gcv_values, (measurement, grids), (data, pilot)) if grids else {}
     # Every method's identification of every trial in one batch (method-major).
     solvers = stack_solvers(
         [stack_solvers([LeastSquares()] * count) if m == "ls" else make_solver(m, values[m]) for m in methods]
     )
-    result = _on_devices(identify_all, (), (_tile(data, len(methods)), solvers))
+    result = _on_devices(_identify_stage, identify_args, (_tile(data, len(methods)), solvers))
     nominal = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), manipulator.nominal_parameters())
     params = jax.tree_util.tree_map(lambda n, p: jnp.concatenate([n, p]), nominal, result.params)
-    statistics = _on_devices(_statistics(manipulator, targets), (), (params, _tile(true, len(methods) + 1)))
+    statistics = _on_devices(_statistics_stage, (manipulator, targets), (params, _tile(true, len(methods) + 1)))
     position, orientation = statistics["max_position_error_m"], statistics["max_orientation_error_rad"]
     out = {"before": position[:count], "simulation_ok": ok}
     for i, method in enumerate(methods):
