@@ -306,56 +306,60 @@ def identify(
     Gauss-Newton with the linear step of ``method`` (``"ls"``, ``"re"`` with ``parameter``
     mu, ``"tsvd"`` with ``parameter`` k) on the weighted problem, columns scaled to unit norm
     at the start, the total deviation from ``flat0`` regularised; the stopping rules of
-    jaxcal's identify (``max |dp| <= step_tolerance``, ``max_iterations``, residual growth
-    beyond ``divergence_factor``, kinematics failure; on failure the last good iterate).
+    jaxcal's identify: converged when the next update would move no parameter by more than
+    ``step_tolerance`` (the iterate it was computed at is returned), ``max_iterations``
+    updates, residual growth beyond ``divergence_factor`` or kinematics failure (the update
+    is rejected); on anything but convergence the iterate of smallest residual norm.
     """
     base = np.asarray(base)
     flat0 = np.asarray(flat0, dtype=np.float64)
     weights = measurement.weights[None, :] * (1.0 if row_weights is None else row_weights[:, None])
-    jacobian, residual, ok = weighted_problem(
-        flat0, actuators, measured, measurement, base, row_weights
-    )
+
+    def residual_norm(flat):
+        prediction, converged, _ = predict(flat, actuators, measurement)
+        return np.linalg.norm((measured - prediction) * weights), bool(converged.all())
+
+    jacobian, residual, ok = weighted_problem(flat0, actuators, measured, measurement, base, row_weights)
     scale = np.linalg.norm(jacobian, axis=0)
     scale = np.where(scale > 0, scale, 1.0)
     norm0 = np.linalg.norm(residual)
-    flat, last_good, history = flat0.copy(), flat0.copy(), []
+    flat, history = flat0.copy(), [norm0]
+    best, best_norm = flat, norm0
     status = "running" if ok and np.isfinite(norm0) else "kinematics_failed"
     iterations = 0
-    for k in range(max_iterations if status == "running" else 0):
-        if k > 0:
-            jacobian, residual, ok = weighted_problem(
-                flat, actuators, measured, measurement, base, row_weights
-            )
-        norm = np.linalg.norm(residual)
-        if not ok or not np.isfinite(norm) or norm > divergence_factor * norm0:
-            status = "kinematics_failed" if not ok else "diverged"
-            flat, iterations = last_good, max(k - 1, 0)
-            break
+    while status == "running":
         deviation = (flat[base] - flat0[base]) * scale
         dp = linear_step(method, parameter, jacobian / scale, residual, deviation) / scale
         size = np.max(np.abs(dp))
-        history.append(norm)
         if not np.isfinite(size):
-            status, flat, iterations = "diverged", last_good, max(k - 1, 0)
+            status = "diverged"
             break
-        last_good = flat
-        flat = flat.copy()
-        flat[base] += dp
-        iterations = k + 1
         if size <= step_tolerance:
             status = "converged"
             break
-    else:
-        status = "max_iterations" if status == "running" else status
-    if status in ("converged", "max_iterations"):
-        prediction, converged, _ = predict(flat, actuators, measurement)
-        final = np.linalg.norm((measured - prediction) * weights)
-        if not converged.all() or not np.isfinite(final) or final > divergence_factor * norm0:
-            status = "diverged" if converged.all() else "kinematics_failed"
-            flat, iterations = last_good, iterations - 1
-        else:
-            history.append(final)
-    return Identification(flat, status, iterations, history)
+        if iterations >= max_iterations:
+            status = "max_iterations"
+            break
+        candidate = flat.copy()
+        candidate[base] += dp
+        if iterations + 1 < max_iterations:
+            jacobian, residual, ok = weighted_problem(candidate, actuators, measured, measurement, base, row_weights)
+            norm = np.linalg.norm(residual)
+        else:  # the last update allowed: only its residual is needed
+            norm, ok = residual_norm(candidate)
+        if not ok:
+            status = "kinematics_failed"
+            break
+        if not np.isfinite(norm) or norm > divergence_factor * norm0:
+            status = "diverged"
+            break
+        flat, iterations = candidate, iterations + 1
+        history.append(norm)
+        if norm < best_norm:
+            best, best_norm = flat, norm
+        if iterations >= max_iterations:
+            status = "max_iterations"
+    return Identification(flat if status == "converged" else best, status, iterations, history)
 
 
 def least_squares_lm(

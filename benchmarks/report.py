@@ -1,11 +1,12 @@
 """What a run produces: the targets of issue 5, notes on where the time goes, the table
 (stdout and ``RESULTS.md``), ``results.json`` and the scaling plot (PNG). Times in s."""
 
+import io
 import json
 import math
 import os
-import tempfile
 
+from jaxcal import write_atomic
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -338,28 +339,8 @@ def markdown(results: dict) -> str:
 # Files.
 
 
-def _write_atomic(path: str, write) -> None:
-    directory = os.path.dirname(os.path.abspath(path))
-    handle, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.splitext(path)[1])
-    os.close(handle)
-    try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; the outputs are ordinary files
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
 def _write_text(path: str, text: str) -> None:
-    def write(tmp):
-        with open(tmp, "w") as handle:
-            handle.write(text)
-
-    _write_atomic(path, write)
+    write_atomic(path, text, force=True)
 
 
 def _jsonable(value):
@@ -408,7 +389,9 @@ def scaling_figure(results: dict, path: str) -> None:
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=8)
     figure.tight_layout()
-    _write_atomic(path, lambda tmp: figure.savefig(tmp, dpi=110, format="png"))
+    buffer = io.BytesIO()
+    figure.savefig(buffer, dpi=110, format="png")
+    write_atomic(path, buffer.getvalue(), force=True)
 
 
 def write_outputs(results: dict, directory: str) -> dict:

@@ -38,6 +38,11 @@ import scipy
 
 import jaxcal
 
+# float64, and one XLA pool thread as jaxcal.configure() sets it (jaxlib 0.10.2's batched
+# LAPACK kernels deadlock on a larger pool); the OpenBLAS threads are --blas-threads'.
+os.environ.setdefault("NPROC", "1")
+jaxcal.configure(single_threaded=False)
+
 from . import baseline, blas_threads
 from .timing import compiled_memory, measure, python_allocation_peak
 
@@ -259,19 +264,29 @@ def jacobian_workload(settings: Settings) -> dict:
 # W2
 
 
+def _identify(robot, measurement, data, solver, base, **options):
+    """One identification as a user runs it: the problem (its first Jacobian) and the loop."""
+    problem = jaxcal.CalibrationProblem(robot, measurement, data, base)
+    return jaxcal.identify(problem, solver, **options)
+
+
+def _sweep(robot, measurement, data, solvers, base, **options):
+    """A sweep as a user runs it: the problem (its first Jacobian, shared by the grid) and the
+    vmapped identifications."""
+    return jaxcal.sweep(jaxcal.CalibrationProblem(robot, measurement, data, base), solvers, **options)
+
+
 def identification_workload(settings: Settings) -> dict:
     """W2: one TSVD identification, exactly ``iterations`` updates."""
     robot = _robot()
     measurement, data, _ = calibration_problem(settings.poses, 5, settings.seed)
-    base = jaxcal.resolve_base(robot, measurement, "complete")
+    base = jaxcal.resolve_identified(robot, measurement, "complete")
     options = fixed_iterations(settings.iterations)
     solver = jaxcal.make_solver("tsvd", settings.truncation_rank)
     flat0 = _flat(robot.nominal_parameters())
     q, measured = np.asarray(data.actuators), np.asarray(data.measured)
     model = _baseline_measurement(measurement)
-    ours = _time(
-        lambda: jaxcal.identify(robot, measurement, data, solver, base, **options), settings, "jax"
-    )
+    ours = _time(lambda: _identify(robot, measurement, data, solver, base, **options), settings, "jax")
     theirs = _time(
         lambda: baseline.identify(
             flat0, q, measured, model, "tsvd", settings.truncation_rank, base, **options
@@ -281,7 +296,7 @@ def identification_workload(settings: Settings) -> dict:
     )
     if settings.profile:
         ours["xla_memory"] = compiled_memory(
-            lambda d, s: jaxcal.identify(robot, measurement, d, s, base, **options), data, solver
+            lambda d, s: _identify(robot, measurement, d, s, base, **options), data, solver
         )
     identified, reference = _flat(ours["output"].params), theirs["output"].params
     return {
@@ -309,19 +324,17 @@ def least_squares_case(settings: Settings) -> dict:
     ``scipy.optimize.least_squares`` (Levenberg-Marquardt, finite-difference Jacobian)."""
     robot = _robot()
     measurement, data, _ = calibration_problem(settings.poses, 6, settings.seed)
-    base = jaxcal.resolve_base(robot, measurement, "complete")
+    base = jaxcal.resolve_identified(robot, measurement, "complete")
     flat0 = _flat(robot.nominal_parameters())
     q, measured = np.asarray(data.actuators), np.asarray(data.measured)
     model = _baseline_measurement(measurement)
     solver = jaxcal.make_solver("ls")
-    ours = _time(lambda: jaxcal.identify(robot, measurement, data, solver, base), settings, "jax")
+    ours = _time(lambda: _identify(robot, measurement, data, solver, base), settings, "jax")
     theirs = _time(
         lambda: baseline.least_squares_lm(flat0, q, measured, model, base), settings, "numpy"
     )
     if settings.profile:
-        ours["xla_memory"] = compiled_memory(
-            lambda d: jaxcal.identify(robot, measurement, d, solver, base), data
-        )
+        ours["xla_memory"] = compiled_memory(lambda d: _identify(robot, measurement, d, solver, base), data)
     identified = _flat(ours["output"].params)
     params, result = theirs["output"]
     predicted = baseline.predict(identified, q, model)[0]
@@ -334,7 +347,7 @@ def least_squares_case(settings: Settings) -> dict:
         "jaxcal": _numbers(ours),
         "baseline": _numbers(theirs),
         "speedup": theirs["median_s"] / ours["median_s"],
-        "jaxcal_status": jaxcal.STATUS_NAMES[int(ours["output"].status)],
+        "jaxcal_status": str(jaxcal.status_names(ours["output"].status)),
         "jaxcal_iterations": int(ours["output"].iterations),
         "scipy_status": int(result.status),
         "scipy_residual_evaluations": int(result.residual_evaluations),
@@ -353,7 +366,7 @@ def least_squares_case(settings: Settings) -> dict:
 def _sweep_problem(settings: Settings, grid_size: int):
     robot = _robot()
     measurement, data, _ = calibration_problem(settings.poses, 5, settings.seed)
-    base = jaxcal.resolve_base(robot, measurement, "complete")
+    base = jaxcal.resolve_identified(robot, measurement, "complete")
     mus = np.logspace(-14.0, 2.0, grid_size)
     return robot, measurement, data, base, mus
 
@@ -364,7 +377,7 @@ def time_sweep(settings: Settings, grid_size: int) -> dict:
     solvers = jaxcal.Ridge(jnp.asarray(mus))
     options = fixed_iterations(settings.iterations)
     timing = _time(
-        lambda: jaxcal.sweep(robot, measurement, data, solvers, base, **options),
+        lambda: _sweep(robot, measurement, data, solvers, base, **options),
         settings,
         "jax",
         settings.sweep_repeats,
@@ -372,7 +385,7 @@ def time_sweep(settings: Settings, grid_size: int) -> dict:
     result = timing.pop("output")
     if settings.profile and grid_size == settings.grid:
         timing["xla_memory"] = compiled_memory(
-            lambda d, s: jaxcal.sweep(robot, measurement, d, s, base, **options), data, solvers
+            lambda d, s: _sweep(robot, measurement, d, s, base, **options), data, solvers
         )
     timing["all_ran_all_iterations"] = bool(
         np.all(np.asarray(result.iterations) == settings.iterations)

@@ -1,39 +1,38 @@
 """jaxcal: kinematic calibration of parallel manipulators in JAX.
 
-Importing jaxcal switches JAX to float64 (``jax_enable_x64``): calibration resolves
-micrometres over metres. Units everywhere: metres and radians.
+jaxcal computes in float64 (calibration resolves micrometres over metres) and SI units (m,
+rad). Importing it changes nothing global; call :func:`jaxcal.configure` first (it switches
+JAX to float64 and sets the thread settings jaxcal's benchmarks justified). ``docs/api.md``
+lists every public name.
 """
 
-from . import _config  # noqa: F401  (float64 before anything else touches JAX)
-from ._calibration import (
-    DEFAULT_RIDGE_GRID,
-    METHODS,
-    CalibrationResult,
-    calibrate,
-    choose_parameter,
-    compare_methods,
-    default_grid,
-    identify_batch,
-    make_solver,
-    pilot_rank,
-    repeat_data,
-    resolve_base,
-    sweep,
-)
-from ._errors import JaxcalInputError
-from ._evaluation import OutputErrors, output_error_statistics, output_errors
-from ._identification import (
-    CONVERGED,
-    DIVERGED,
-    KINEMATICS_FAILED,
-    MAX_ITERATIONS,
-    STATUS_NAMES,
-    IdentificationResult,
+from . import models
+from ._batch import concatenate_problems, identify_batch, problem_batch, repeat_problem, stack_problems, sweep
+from ._calibration import CalibrationResult, calibrate
+from ._config import configure, enable_compilation_cache
+from ._data import CalibrationData
+from ._errors import IdentificationError, JaxcalError, JaxcalInputError
+from ._evaluation import OutputErrors, OutputErrorStatistics, output_error_statistics, output_errors
+from ._identifiability import (
+    RANK_RTOL,
+    EliminatedParameter,
+    IdentifiabilityReport,
     base_parameter_indices,
-    identify,
-    status_names,
+    identifiability,
+    model_identifiability,
+    resolve_identified,
 )
-from ._identifiability import RANK_RTOL, IdentifiabilityReport, identifiability
+from ._identification import RESULTS, STATUS_NAMES, IdentificationResult, identify, status_names
+from ._io import (
+    MeasurementFile,
+    read_measurements,
+    read_parameters,
+    read_targets,
+    write_atomic,
+    write_measurements,
+    write_parameters,
+    write_result,
+)
 from ._jacobian import IdentificationJacobian, identification_jacobian, predict_measurements
 from ._kinematics import (
     RESIDUAL_TOLERANCE,
@@ -45,105 +44,123 @@ from ._kinematics import (
     inverse_kinematics,
     sample_tasks,
     task_grid,
+    within_output_range,
     within_stroke,
 )
-from ._manipulator import (
-    POSE_COMPONENT_NAMES,
-    POSE_COMPONENT_UNITS,
-    AbstractManipulator,
+from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS, AbstractManipulator
+from ._measurement import Measurement
+from ._methods import METHODS, RULES, default_grid, make_solver
+from ._parameter_choice import ParameterChoice, RuleCurves, choose_parameter, rule_curves
+from ._parameters import (
     AbstractParameters,
     flatten_parameters,
     parameter_names,
     parameter_units,
     parameters_as_dict,
+    parameters_from_dict,
 )
-from ._measurement import Measurement
-from ._parameter_choice import RULES
-from ._simulation import (
-    ANGLE_ERROR,
-    LENGTH_ERROR,
-    CalibrationData,
-    perturb_parameters,
-    simulate_measurements,
-)
-from ._solvers import AbstractSolver, LeastSquares, LinearStep, Ridge, StackedSolver, TruncatedSVD, stack_solvers
-from ._root import NewtonOptions, newton_root
+from ._problem import CalibrationProblem, Linearisation
 from ._rotation import angles_from_rotation, rotation_from_angles
-from .models import MODELS, SolarTracker, ThreePRS, get_model
+from ._simulation import ANGLE_ERROR, LENGTH_ERROR, perturb_parameters, simulate_measurements
+from ._solvers import AbstractSolver, LeastSquares, LinearStep, Ridge, StackedSolver, TruncatedSVD, stack_solvers
+from ._uncertainty import Correlation, ParameterUncertainty, parameter_uncertainty
+from .models import MODELS, Hexapod, SolarTracker, ThreePRS, get_model
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "ANGLE_ERROR",
-    "CONVERGED",
-    "DEFAULT_RIDGE_GRID",
-    "DIVERGED",
-    "KINEMATICS_FAILED",
-    "LENGTH_ERROR",
-    "MAX_ITERATIONS",
-    "METHODS",
-    "RULES",
-    "STATUS_NAMES",
-    "AbstractSolver",
-    "CalibrationData",
-    "CalibrationResult",
-    "IdentificationResult",
-    "LeastSquares",
-    "LinearStep",
-    "OutputErrors",
-    "Ridge",
-    "StackedSolver",
-    "TruncatedSVD",
-    "base_parameter_indices",
-    "calibrate",
-    "choose_parameter",
-    "compare_methods",
-    "default_grid",
-    "identify",
-    "identify_batch",
-    "make_solver",
-    "output_error_statistics",
-    "output_errors",
-    "pilot_rank",
-    "repeat_data",
-    "stack_solvers",
-    "perturb_parameters",
-    "resolve_base",
-    "simulate_measurements",
-    "status_names",
-    "sweep",
-    "MODELS",
-    "POSE_COMPONENT_NAMES",
-    "POSE_COMPONENT_UNITS",
-    "RANK_RTOL",
-    "RESIDUAL_TOLERANCE",
     "AbstractManipulator",
     "AbstractParameters",
+    "AbstractSolver",
+    "CalibrationData",
+    "CalibrationProblem",
+    "CalibrationResult",
+    "Correlation",
+    "EliminatedParameter",
     "ForwardKinematicsResult",
+    "Hexapod",
     "IdentifiabilityReport",
+    "IdentificationError",
     "IdentificationJacobian",
+    "IdentificationResult",
     "InverseKinematicsResult",
+    "JaxcalError",
     "JaxcalInputError",
+    "LENGTH_ERROR",
+    "LeastSquares",
+    "LinearStep",
+    "Linearisation",
+    "METHODS",
+    "MODELS",
     "Measurement",
-    "NewtonOptions",
+    "MeasurementFile",
+    "OutputErrorStatistics",
+    "OutputErrors",
+    "POSE_COMPONENT_NAMES",
+    "POSE_COMPONENT_UNITS",
+    "ParameterChoice",
+    "ParameterUncertainty",
+    "RANK_RTOL",
+    "RESIDUAL_TOLERANCE",
+    "RESULTS",
+    "RULES",
+    "Ridge",
+    "RuleCurves",
+    "STATUS_NAMES",
     "SolarTracker",
+    "StackedSolver",
     "ThreePRS",
+    "TruncatedSVD",
     "WorkspaceReport",
     "angles_from_rotation",
+    "base_parameter_indices",
+    "calibrate",
     "check_workspace",
+    "choose_parameter",
+    "concatenate_problems",
+    "configure",
+    "default_grid",
+    "enable_compilation_cache",
     "flatten_parameters",
     "forward_kinematics",
     "get_model",
     "identifiability",
     "identification_jacobian",
+    "identify",
+    "identify_batch",
     "inverse_kinematics",
-    "newton_root",
+    "make_solver",
+    "model_identifiability",
+    "models",
+    "output_error_statistics",
+    "output_errors",
     "parameter_names",
+    "parameter_uncertainty",
     "parameter_units",
     "parameters_as_dict",
+    "parameters_from_dict",
+    "perturb_parameters",
     "predict_measurements",
+    "problem_batch",
+    "read_measurements",
+    "read_parameters",
+    "read_targets",
+    "repeat_problem",
+    "resolve_identified",
     "rotation_from_angles",
+    "rule_curves",
     "sample_tasks",
+    "simulate_measurements",
+    "stack_problems",
+    "stack_solvers",
+    "status_names",
+    "sweep",
     "task_grid",
+    "within_output_range",
     "within_stroke",
+    "write_atomic",
+    "write_measurements",
+    "write_parameters",
+    "write_result",
 ]

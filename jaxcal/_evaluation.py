@@ -9,7 +9,11 @@ that, on a hybrid machine, the serial axes would take up). The output error is a
 target, at the tool point:
 
 - position error: ``|p_achieved - p_target|`` of the tool point, m;
-- orientation error: the angle of ``R_achieved R_target^T``, rad.
+- orientation error: the angle of ``R_achieved R_target^T``, rad; split into
+- tilt error: the angle between the achieved and the target tool axis (the platform normal,
+  ``R e_z``), rad: what a spindle or a solar panel cares about;
+- spin error: the rotation about the tool axis, rad: the twist angle of the swing-twist
+  decomposition of ``R_target^T R_achieved`` about z, which 5-DOF measurement does not see.
 """
 
 import equinox as eqx
@@ -17,39 +21,117 @@ import jax
 import jax.numpy as jnp
 
 from ._kinematics import forward_kinematics, inverse_kinematics
-from ._manipulator import AbstractManipulator, AbstractParameters
+from ._manipulator import AbstractManipulator
+from ._parameters import AbstractParameters
 from ._rotation import rotation_from_angles
 
 
 class OutputErrors(eqx.Module):
-    """Output errors at N targets.
+    """Output errors at N targets (see the module docstring).
 
     **Fields:**
 
     - `position_error`: (N,) m.
-    - `orientation_error`: (N,) rad.
+    - `orientation_error`, `tilt_error`, `spin_error`: (N,) rad.
     - `ok`: (N,) the commands were found (inverse kinematics converged inside the stroke) and
-      executed (forward kinematics converged).
+      executed (forward kinematics converged). Errors at targets that are not ok are NaN.
     """
 
     position_error: jax.Array
     orientation_error: jax.Array
+    tilt_error: jax.Array
+    spin_error: jax.Array
     ok: jax.Array
 
-    def summary(self) -> dict:
-        """Maximum and mean of each error over the targets (floats, m and rad)."""
+    def statistics(self) -> "OutputErrorStatistics":
+        """Maximum and mean of each error over the targets that are ok."""
+        return _statistics(self)
+
+
+class OutputErrorStatistics(eqx.Module):
+    """Maximum and mean output errors over a target set (a leading axis when batched).
+
+    **Fields:** `max_position_error`, `mean_position_error` (m); `max_orientation_error`,
+    `mean_orientation_error`, `max_tilt_error`, `mean_tilt_error`, `max_spin_error`,
+    `mean_spin_error` (rad), over the targets reached; `n_targets`, `n_failed` (targets whose
+    commands were not found or not executed: the statistics then describe only the others);
+    `all_targets_ok`.
+    """
+
+    max_position_error: jax.Array
+    mean_position_error: jax.Array
+    max_orientation_error: jax.Array
+    mean_orientation_error: jax.Array
+    max_tilt_error: jax.Array
+    mean_tilt_error: jax.Array
+    max_spin_error: jax.Array
+    mean_spin_error: jax.Array
+    n_targets: jax.Array
+    n_failed: jax.Array
+
+    @property
+    def all_targets_ok(self):
+        return self.n_failed == 0
+
+    def as_dict(self) -> dict:
+        """JSON-ready floats (one evaluation): errors in m and rad, keys with their units."""
         return {
-            "max_position_error_m": float(jnp.max(self.position_error)),
-            "mean_position_error_m": float(jnp.mean(self.position_error)),
-            "max_orientation_error_rad": float(jnp.max(self.orientation_error)),
-            "mean_orientation_error_rad": float(jnp.mean(self.orientation_error)),
-            "all_targets_ok": bool(jnp.all(self.ok)),
+            "max_position_error_m": float(self.max_position_error),
+            "mean_position_error_m": float(self.mean_position_error),
+            "max_orientation_error_rad": float(self.max_orientation_error),
+            "mean_orientation_error_rad": float(self.mean_orientation_error),
+            "max_tilt_error_rad": float(self.max_tilt_error),
+            "mean_tilt_error_rad": float(self.mean_tilt_error),
+            "max_spin_error_rad": float(self.max_spin_error),
+            "mean_spin_error_rad": float(self.mean_spin_error),
+            "targets": int(self.n_targets),
+            "failed_targets": int(self.n_failed),
+            "all_targets_ok": bool(self.all_targets_ok),
         }
+
+
+def _statistics(errors: OutputErrors) -> OutputErrorStatistics:
+    ok = errors.ok
+    count = jnp.sum(ok)
+
+    def max_mean(values):
+        masked = jnp.where(ok, values, 0.0)
+        return jnp.where(count > 0, jnp.max(masked), jnp.nan), jnp.where(count > 0, jnp.sum(masked) / count, jnp.nan)
+
+    position, orientation = max_mean(errors.position_error), max_mean(errors.orientation_error)
+    tilt, spin = max_mean(errors.tilt_error), max_mean(errors.spin_error)
+    return OutputErrorStatistics(
+        *position, *orientation, *tilt, *spin, jnp.asarray(ok.shape[-1]), ok.shape[-1] - count
+    )
 
 
 def _tool(pose, tool_point):
     rotation = rotation_from_angles(pose[3:])
     return pose[:3] + rotation @ tool_point, rotation
+
+
+def _angle(cosine, sine):
+    return jnp.arctan2(sine, cosine)
+
+
+def pose_errors(target_pose, achieved_pose, tool_point):
+    """``(position, orientation, tilt, spin)`` errors (m, rad) between two poses (6,) at the
+    tool point (3,) (see the module docstring)."""
+    p_target, r_target = _tool(target_pose, tool_point)
+    p_achieved, r_achieved = _tool(achieved_pose, tool_point)
+    relative = r_achieved @ r_target.T
+    # arccos loses precision near zero: the angle from the skew part and the trace together.
+    skew = jnp.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0], relative[1, 0] - relative[0, 1]])
+    orientation = _angle((jnp.trace(relative) - 1.0) / 2.0, 0.5 * jnp.linalg.norm(skew))
+    axis_target, axis_achieved = r_target[:, 2], r_achieved[:, 2]
+    tilt = _angle(axis_target @ axis_achieved, jnp.linalg.norm(jnp.cross(axis_target, axis_achieved)))
+    # Twist about the target's own z axis: from the quaternion of R_t^T R_a (w, z parts),
+    # precise for small errors; valid below 180 deg of relative rotation.
+    body = r_target.T @ r_achieved
+    w = 0.5 * jnp.sqrt(jnp.maximum(1.0 + jnp.trace(body), 1e-300))
+    z = (body[1, 0] - body[0, 1]) / (4.0 * w)
+    spin = jnp.abs(2.0 * jnp.arctan2(z, w))
+    return jnp.linalg.norm(p_achieved - p_target), orientation, tilt, spin
 
 
 @eqx.filter_jit
@@ -64,7 +146,7 @@ def output_errors(
 
     **Arguments:**
 
-    - `targets`: (N, n_task) target task coordinates.
+    - `targets`: (N, n_task) target task coordinates (m, rad).
     - `tool_point`: (3,) point in the platform frame, m; the model's ``measurement_point``
       by default.
     """
@@ -74,44 +156,19 @@ def output_errors(
     ik = inverse_kinematics(manipulator, model_params, targets)
     # The model's solution is close to the real machine's: a warm start for its Newton solve.
     fk = forward_kinematics(manipulator, true_params, ik.actuators, ik.configuration)
-
-    def errors(target_pose, achieved_pose):
-        p_target, r_target = _tool(target_pose, tool_point)
-        p_achieved, r_achieved = _tool(achieved_pose, tool_point)
-        relative = r_achieved @ r_target.T
-        cos_angle = jnp.clip((jnp.trace(relative) - 1.0) / 2.0, -1.0, 1.0)
-        # arccos loses precision near zero: take the angle from the skew part as well.
-        skew = jnp.array(
-            [relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0], relative[1, 0] - relative[0, 1]]
-        )
-        angle = jnp.arctan2(0.5 * jnp.linalg.norm(skew), cos_angle)
-        return jnp.linalg.norm(p_achieved - p_target), angle
-
-    position, orientation = jax.vmap(errors)(ik.pose, fk.pose)
-    return OutputErrors(position, orientation, ik.converged & ik.within_stroke & fk.converged)
+    ok = ik.converged & ik.within_stroke & fk.converged
+    errors = jax.vmap(lambda t, a: pose_errors(t, a, tool_point))(ik.pose, fk.pose)
+    return OutputErrors(*(jnp.where(ok, e, jnp.nan) for e in errors), ok)
 
 
 @eqx.filter_jit
-def output_error_statistics(manipulator: AbstractManipulator, model_params, true_params, targets) -> dict:
-    """Output-error statistics of a batch of models (leading axis B of ``model_params``)
-    driving the real machine ``true_params`` (one, or a batch B) to ``targets`` (N, n_task).
-
-    Returns ``{"max_position_error_m", "mean_position_error_m", "max_orientation_error_rad",
-    "mean_orientation_error_rad", "all_targets_ok"}``, each (B,): :meth:`OutputErrors.summary`
-    for every model, in one compiled call.
-    """
-    batch = jax.tree_util.tree_leaves(model_params)[0].shape[0]
-    if jax.tree_util.tree_leaves(true_params)[0].ndim == jax.tree_util.tree_leaves(model_params)[0].ndim - 1:
-        true_params = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (batch, *a.shape)), true_params)
-
-    def one(model, true):
-        errors = output_errors(manipulator, model, true, targets)
-        return {
-            "max_position_error_m": jnp.max(errors.position_error),
-            "mean_position_error_m": jnp.mean(errors.position_error),
-            "max_orientation_error_rad": jnp.max(errors.orientation_error),
-            "mean_orientation_error_rad": jnp.mean(errors.orientation_error),
-            "all_targets_ok": jnp.all(errors.ok),
-        }
-
-    return jax.vmap(one)(model_params, true_params)
+def output_error_statistics(
+    manipulator: AbstractManipulator, model_params, true_params, targets, true_batched: bool = False
+) -> OutputErrorStatistics:
+    """:class:`OutputErrorStatistics` of a batch of models (leading axis B of
+    ``model_params``) driving the real machine ``true_params`` (one, or a batch B when
+    ``true_batched``) to ``targets`` (N, n_task), in one compiled call; fields (B,)."""
+    in_axes = (0, 0 if true_batched else None)
+    return jax.vmap(lambda m, t: output_errors(manipulator, m, t, targets).statistics(), in_axes=in_axes)(
+        model_params, true_params
+    )

@@ -22,17 +22,44 @@ matrix is nonsingular. jaxcal does it from the stacked, weighted identification 
    is the combination ``p_k + sum_j c_jk p_j``.
 """
 
+import functools
+from typing import NamedTuple
+
 import equinox as eqx
 import jax
 import numpy as np
 
 from ._errors import JaxcalInputError
+from ._jacobian import identification_jacobian
+from ._kinematics import inverse_kinematics, sample_tasks
+from ._manipulator import AbstractManipulator
+from ._measurement import Measurement
+from ._parameters import parameter_indices, parameter_names
 
 #: Default relative tolerance on singular values for the numerical rank.
 RANK_RTOL = 1e-8
 
 #: Coefficients of an absorbing combination below this (relative to the largest) are dropped.
 _COEFFICIENT_CUTOFF = 1e-8
+
+
+class EliminatedParameter(NamedTuple):
+    """A parameter the measurements cannot tell apart from others.
+
+    - `name`: the parameter.
+    - `absorbed_by`: ``{base parameter name: coefficient}``: a change of this parameter has the
+      effect of these changes of the base parameters (base unit per eliminated unit); empty
+      when it has no effect on the measured components at all.
+    """
+
+    name: str
+    absorbed_by: dict
+
+    @property
+    def reason(self) -> str:
+        if self.absorbed_by:
+            return "same effect as a combination of identifiable parameters"
+        return "no effect on the measured components"
 
 
 class IdentifiabilityReport(eqx.Module):
@@ -51,6 +78,8 @@ class IdentifiabilityReport(eqx.Module):
     - `condition_number`: ``sigma_1 / sigma_rank`` of the column-normalised Jacobian.
     - `rtol`: the tolerance used for the rank.
     - `names`: names of all parameters (flat order).
+    - `n_rows`: rows of the Jacobian (measured components). Fewer rows than parameters cap
+      the rank at ``n_rows`` whatever the geometry: see :attr:`limited_by_rows`.
     """
 
     n_params: int = eqx.field(static=True)
@@ -62,6 +91,12 @@ class IdentifiabilityReport(eqx.Module):
     condition_number: float = eqx.field(static=True)
     rtol: float = eqx.field(static=True)
     names: tuple = eqx.field(static=True)
+    n_rows: int = eqx.field(static=True)
+
+    @property
+    def limited_by_rows(self) -> bool:
+        """Whether there are fewer measured rows than parameters (the rank cannot exceed them)."""
+        return self.n_rows < self.n_params
 
     @property
     def identifiable(self) -> list:
@@ -70,17 +105,9 @@ class IdentifiabilityReport(eqx.Module):
 
     @property
     def unidentifiable(self) -> list:
-        """One dict per eliminated parameter: its name and the combination that absorbs it."""
+        """One :class:`EliminatedParameter` per eliminated parameter, in flat order."""
         return [
-            {
-                "name": self.names[j],
-                "absorbed_by": {self.names[k]: c for k, c in combination},
-                "reason": (
-                    "same effect as a combination of identifiable parameters"
-                    if combination
-                    else "no effect on the measured components"
-                ),
-            }
+            EliminatedParameter(self.names[j], {self.names[k]: c for k, c in combination})
             for j, combination in zip(self.eliminated_indices, self.absorbed_by)
         ]
 
@@ -88,9 +115,13 @@ class IdentifiabilityReport(eqx.Module):
         """JSON-ready summary."""
         return {
             "n_params": self.n_params,
+            "n_rows": self.n_rows,
             "rank": self.rank,
+            "limited_by_rows": self.limited_by_rows,
             "identifiable": self.identifiable,
-            "unidentifiable": self.unidentifiable,
+            "unidentifiable": [
+                {"name": e.name, "absorbed_by": e.absorbed_by, "reason": e.reason} for e in self.unidentifiable
+            ],
             "singular_values": [float(s) for s in self.singular_values],
             "condition_number": self.condition_number,
             "rank_rtol": self.rtol,
@@ -183,4 +214,87 @@ def identifiability(jacobian, names=None, rtol: float = RANK_RTOL) -> Identifiab
         condition_number=condition,
         rtol=rtol,
         names=tuple(names),
+        n_rows=n_rows,
     )
+
+
+def model_identifiability(
+    manipulator: AbstractManipulator,
+    measurement: Measurement,
+    n_poses: int = 50,
+    seed: int = 0,
+    rtol: float = RANK_RTOL,
+    params=None,
+) -> IdentifiabilityReport:
+    """The :func:`identifiability` of the complete parameter set of ``manipulator`` under
+    ``measurement``, from ``n_poses`` poses drawn uniformly over the output range with ``seed``,
+    at ``params`` (the nominal geometry by default). Raises :class:`jaxcal.JaxcalError` when the
+    kinematics fail at a drawn pose."""
+    from ._errors import JaxcalError
+
+    if isinstance(n_poses, bool) or not isinstance(n_poses, (int, np.integer)) or n_poses < 1:
+        raise JaxcalInputError(f"the number of poses must be a positive integer, got {n_poses!r}")
+    if params is None:
+        params = manipulator.nominal_parameters()
+    tasks = sample_tasks(manipulator, jax.random.PRNGKey(seed), int(n_poses))
+    ik = inverse_kinematics(manipulator, params, tasks)
+    if not bool((ik.converged & ik.within_stroke).all()):
+        raise JaxcalError(f"inverse kinematics of {manipulator.name} failed at some drawn pose")
+    jac = identification_jacobian(manipulator, params, ik.actuators, measurement)
+    if not bool(jac.converged.all()):
+        raise JaxcalError(f"forward kinematics of {manipulator.name} failed at some drawn pose")
+    return identifiability(jac.weighted(measurement), parameter_names(params), rtol=rtol)
+
+
+@functools.lru_cache(maxsize=32)
+def _nominal_six_dof_jacobian(manipulator: AbstractManipulator, n_poses: int, seed: int):
+    params = manipulator.nominal_parameters()
+    tasks = sample_tasks(manipulator, jax.random.PRNGKey(seed), n_poses)
+    q = inverse_kinematics(manipulator, params, tasks).actuators
+    six = Measurement(dof=6, tool_point=manipulator.measurement_point)
+    return identification_jacobian(manipulator, params, q, six)
+
+
+@functools.lru_cache(maxsize=32)
+def base_parameter_indices(
+    manipulator: AbstractManipulator, dof: int = 6, n_poses: int = 50, seed: int = 0
+) -> tuple:
+    """Flat indices of the base (identifiable) parameter set of the complete model.
+
+    Computed at the nominal geometry from ``n_poses`` random poses under ``dof``-DOF
+    measurement at the model's ``measurement_point`` (see :func:`identifiability`). The
+    reference study identifies the 6-DOF base set whatever is measured; pass the ``dof``
+    actually measured for that measurement's own base set.
+    """
+    measurement = Measurement(dof=dof, tool_point=manipulator.measurement_point)
+    six = _nominal_six_dof_jacobian(manipulator, n_poses, seed)
+    # The rows of the 6-DOF Jacobian: one compiled Jacobian serves every measurement.
+    rows = six.jacobian[:, np.asarray(measurement.components), :] * measurement.weights[None, :, None]
+    report = identifiability(rows.reshape(-1, rows.shape[-1]), parameter_names(manipulator.nominal_parameters()))
+    return report.base_indices
+
+
+#: How :class:`jaxcal.CalibrationProblem` can be told which parameters to identify.
+IDENTIFIED_SETS = ("complete", "measured")
+
+
+def resolve_identified(manipulator: AbstractManipulator, measurement: Measurement, identified) -> tuple:
+    """Flat indices to identify (ascending tuple).
+
+    ``"complete"``: the 6-DOF base set of the complete model, as in the reference study;
+    ``"measured"``: the base set of the measurement used; or a sequence of parameter names
+    or flat indices.
+    """
+    if isinstance(identified, str):
+        if identified == "complete":
+            return base_parameter_indices(manipulator, 6)
+        if identified == "measured":
+            return base_parameter_indices(manipulator, measurement.dof)
+        raise JaxcalInputError(
+            f"identified must be one of {', '.join(map(repr, IDENTIFIED_SETS))} or parameter names, "
+            f"got {identified!r}"
+        )
+    indices = parameter_indices(manipulator.nominal_parameters(), identified)
+    if not indices:
+        raise JaxcalInputError("no parameter to identify")
+    return indices

@@ -1,289 +1,290 @@
 """Iterative identification of the geometric parameters (Gauss-Newton with a linear solver).
 
-As in the reference study: starting from the nominal parameters, each iteration recomputes the
-identification Jacobian and the residual at the current parameters, solves the linearised
-model for an update of the identified (base) parameters with LS, RE or TSVD
-(:mod:`jaxcal._solvers`, which also explains how RE and TSVD keep regularising the total
-deviation from the start), and applies it, ``p <- p + dp``. All in one ``lax.while_loop``, so an
-identification jit-compiles and vmaps (over solver parameters, data sets or error draws).
+As in the reference study: starting from the nominal parameters, each iteration solves the
+problem linearised at the current parameters for an update of the identified coordinates
+with LS, RE or TSVD (:mod:`jaxcal._solvers`, which also explains how RE and TSVD keep
+regularising the total deviation from the reference), and applies it. The problem, its
+coordinates and its first linearisation are a :class:`jaxcal.CalibrationProblem`. All in one
+``lax.while_loop``, so an identification jit-compiles and vmaps (over solver parameters, data
+sets or error draws).
 
-Weighting and scaling: residual rows are divided by their measurement standard deviation (and
-multiplied by optional per-pose weights); Jacobian columns are scaled to unit norm by their norms
-at the starting parameters (fixed over the iterations), so the ridge parameter is
-dimensionless and the same for lengths and angles.
+It stops with one of the :class:`RESULTS`:
 
-It stops when an update ``max |dp| <= step_tolerance`` has been applied and the iterate it gave
-checked (converged), after ``max_iterations`` updates (not converged), or on failure, which is
-reported instead of returned as numbers:
+- ``converged``: the next update would move no parameter by more than ``step_tolerance``
+  (m or rad); the iterate it was computed at is returned (it was checked: its forward
+  kinematics converged at every pose);
+- ``max_iterations``: ``max_iterations`` updates were applied without that;
+- ``diverged``: an update, or the residual norm of the iterate it gave, was non-finite, or that
+  norm grew to more than ``divergence_factor`` times its starting value;
+- ``kinematics_failed``: forward kinematics failed at some pose for the updated parameters.
 
-- ``DIVERGED``: the residual norm grew to more than ``divergence_factor`` times its starting
-  value, or became non-finite, or the update was non-finite;
-- ``KINEMATICS_FAILED``: forward kinematics failed at some pose for the updated parameters.
-
-On failure the parameters returned are the last iterate at which everything was finite and
-forward kinematics converged.
+On any result but ``converged`` the parameters returned are the iterate with the smallest
+residual norm met on the way (the start at worst): a failed identification never hands back
+parameters that explain the data worse than those it started from.
 """
 
-import functools
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._errors import JaxcalInputError
-from ._identifiability import identifiability
-from ._jacobian import identification_jacobian
-from ._kinematics import inverse_kinematics, sample_tasks
-from ._manipulator import AbstractManipulator, AbstractParameters, flatten_parameters, parameter_names
-from ._measurement import Measurement
-from ._simulation import CalibrationData
+from ._errors import IdentificationError, JaxcalInputError
+from ._identifiability import RANK_RTOL
+from ._methods import DEFAULT_DIVERGENCE_FACTOR, DEFAULT_MAX_ITERATIONS, DEFAULT_STEP_TOLERANCE
+from ._parameters import AbstractParameters
+from ._problem import CalibrationProblem, Linearisation
 from ._solvers import AbstractSolver, LinearStep
 
-RUNNING, CONVERGED, MAX_ITERATIONS, DIVERGED, KINEMATICS_FAILED = 0, 1, 2, 3, 4
-STATUS_NAMES = {
-    RUNNING: "running",
-    CONVERGED: "converged",
-    MAX_ITERATIONS: "max_iterations",
-    DIVERGED: "diverged",
-    KINEMATICS_FAILED: "kinematics_failed",
-}
+
+class RESULTS(eqx.Enumeration):
+    """How an identification ended (compare with ``==``; ``RESULTS[status]`` is the message)."""
+
+    converged = ""
+    max_iterations = "the updates did not fall below the step tolerance within max_iterations updates"
+    diverged = "the residual grew past divergence_factor times its starting value, or became non-finite"
+    kinematics_failed = "forward kinematics failed at some pose for the updated parameters"
+
+
+#: Names of the :class:`RESULTS`, in their order.
+STATUS_NAMES = ("converged", "max_iterations", "diverged", "kinematics_failed")
+
+
+def status_names(status) -> np.ndarray:
+    """Names (an array of str, the shape of the batch) of a :class:`RESULTS` item or batch."""
+    conditions = [np.asarray(status == getattr(RESULTS, name)) for name in STATUS_NAMES]
+    return np.select(conditions, np.asarray(STATUS_NAMES, dtype=object), default="unknown")
 
 
 class IdentificationResult(eqx.Module):
-    """Result of :func:`identify` (add a leading axis when vmapped).
+    """Result of :func:`identify` (a leading axis on every array field when batched).
 
     **Fields:**
 
-    - `params`: the identified parameters (complete set; only the base entries move).
-    - `status`: one of ``CONVERGED``, ``MAX_ITERATIONS``, ``DIVERGED``, ``KINEMATICS_FAILED``
-      (``STATUS_NAMES`` gives their names).
+    - `params`: the identified parameters (complete pytree; only the identified entries move).
+    - `coordinates`: (n,) the same as coordinates of the problem (see
+      :class:`jaxcal.CalibrationProblem`).
+    - `status`: a :class:`RESULTS` item.
     - `iterations`: number of updates applied.
-    - `residual_history`: (max_iterations + 1,) weighted residual norm at each iterate
+    - `residual_history`: (max_iterations + 1,) weighted residual norm at each accepted iterate
       (dimensionless; NaN after the stop).
-    - `step_history`: (max_iterations,) ``max |dp|`` of each update, m or rad (NaN after).
-    - `initial_residual_norm`, `final_residual_norm`: weighted residual norms.
-    - `singular_values`, `filter_factors`: (n_base,) at the last linearisation.
-    - `condition_number`, `effective_rank`: of the last linearisation.
-    - `initial_condition_number`: of the first linearisation, at the starting parameters:
-      where a rank deficiency of the problem shows (later iterates can hide it).
-    - `projected_residual`, `projected_deviation`: (n_base,) the last linearisation in its
-      SVD coordinates (see :class:`jaxcal.LinearStep`), for the parameter-choice rules.
-    - `initial_singular_values`, `initial_projected_residual`: (n_base,) the same for the
-      first linearisation (whose deviation is zero).
+    - `step_history`: (max_iterations,) ``max |dp|`` of each update applied, in the units of
+      the parameters (m or rad; NaN after the stop).
+    - `initial_residual_norm`, `final_residual_norm`: weighted residual norms at the start and
+      at the returned parameters.
+    - `initial`: the :class:`jaxcal.LinearStep` at the start (its singular values and
+      condition number show a rank deficiency of the problem as posed; later iterates can
+      hide it).
+    - `final`: the :class:`jaxcal.LinearStep` at the returned parameters (its singular
+      values, filter factors, projections and right singular vectors are what the
+      parameter-choice rules and the uncertainty read).
     """
 
     params: AbstractParameters
-    status: jax.Array
+    coordinates: jax.Array
+    status: RESULTS
     iterations: jax.Array
     residual_history: jax.Array
     step_history: jax.Array
     initial_residual_norm: jax.Array
     final_residual_norm: jax.Array
-    singular_values: jax.Array
-    filter_factors: jax.Array
-    condition_number: jax.Array
-    effective_rank: jax.Array
-    initial_condition_number: jax.Array
-    projected_residual: jax.Array
-    projected_deviation: jax.Array
-    initial_singular_values: jax.Array
-    initial_projected_residual: jax.Array
+    initial: LinearStep
+    final: LinearStep
 
     @property
     def converged(self):
-        return self.status == CONVERGED
+        return self.status == RESULTS.converged
 
     @property
     def diverged(self):
-        return (self.status == DIVERGED) | (self.status == KINEMATICS_FAILED)
+        """Diverged or kinematics failed: the iteration broke down (``max_iterations`` did not)."""
+        return (self.status == RESULTS.diverged) | (self.status == RESULTS.kinematics_failed)
+
+    @property
+    def failed(self):
+        """Anything but converged."""
+        return ~self.converged
+
+    @property
+    def rank(self):
+        """Numerical rank of the last linearisation (singular values above ``RANK_RTOL`` times
+        the largest)."""
+        s = self.final.singular_values
+        return jnp.sum(s > RANK_RTOL * s[..., :1], axis=-1)
 
 
-def _weighted_problem(manipulator, measurement, data, flat, unflatten, base, configurations=None):
-    """Weighted Jacobian (m, n_base), weighted residual (m,), FK success and the FK
-    configurations (N, n_configuration) at ``flat``, warm-started from ``configurations``."""
-    jac = identification_jacobian(
-        manipulator, unflatten(flat), data.actuators, measurement, base, configurations
-    )
-    weights = measurement.weights[None, :] * data.row_weights[:, None]
-    residual = ((data.measured - jac.prediction) * weights).reshape(-1)
-    jacobian = (jac.jacobian * weights[:, :, None]).reshape(residual.shape[0], -1)
-    return jacobian, residual, jnp.all(jac.converged), jac.configuration
+class _State(eqx.Module):
+    x: jax.Array
+    linearisation: Linearisation
+    step: LinearStep
+    norm: jax.Array
+    k: jax.Array
+    broke_down: jax.Array  # 0 running, else the RESULTS of a break-down (diverged / kinematics)
+    best_x: jax.Array
+    best_norm: jax.Array
+    best_step: LinearStep
+    residual_history: jax.Array
+    step_history: jax.Array
+
+
+_RUNNING, _DIVERGED, _KINEMATICS_FAILED = 0, 1, 2
+
+
+class IdentificationOptions(NamedTuple):
+    """The stopping rules of an identification (see :func:`identify`), checked on creation by
+    :meth:`checked`: ``max_iterations`` updates (an integer >= 1), ``step_tolerance`` (m or
+    rad, >= 0), ``divergence_factor`` (> 1)."""
+
+    max_iterations: int = DEFAULT_MAX_ITERATIONS
+    step_tolerance: float = DEFAULT_STEP_TOLERANCE
+    divergence_factor: float = DEFAULT_DIVERGENCE_FACTOR
+
+    @classmethod
+    def checked(cls, max_iterations=DEFAULT_MAX_ITERATIONS, step_tolerance=DEFAULT_STEP_TOLERANCE,
+                divergence_factor=DEFAULT_DIVERGENCE_FACTOR) -> "IdentificationOptions":
+        if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
+            raise JaxcalInputError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
+        if not step_tolerance >= 0:
+            raise JaxcalInputError(f"step_tolerance must be >= 0 (m or rad), got {step_tolerance!r}")
+        if not divergence_factor > 1:
+            raise JaxcalInputError(f"divergence_factor must be > 1, got {divergence_factor!r}")
+        return cls(int(max_iterations), float(step_tolerance), float(divergence_factor))
 
 
 @eqx.filter_jit
-def identify(
-    manipulator: AbstractManipulator,
-    measurement: Measurement,
-    data: CalibrationData,
-    solver: AbstractSolver,
-    base_indices: tuple,
-    initial_params: AbstractParameters = None,
-    max_iterations: int = 20,
-    step_tolerance: float = 1e-10,
-    divergence_factor: float = 1e3,
-) -> IdentificationResult:
-    """Identify the parameters ``base_indices`` from ``data``; see the module docstring.
+def identification_loop(problem, solver, options: IdentificationOptions) -> "IdentificationResult":
+    """The compiled identification of ``problem`` with ``solver`` (what :func:`identify`
+    runs, without the argument checks): jit- and vmap-compatible."""
+    max_iterations, step_tolerance, divergence_factor = options
+    nan = jnp.asarray(jnp.nan)
+    scale = problem.column_scale
+    initial = problem.initial
+    norm0 = initial.residual_norm
+    step0 = solver.solve(initial.jacobian, initial.residual, problem.start)
 
-    **Arguments:**
+    def step_size(step):
+        return jnp.max(jnp.abs(step.step / scale))
 
-    - `manipulator`, `measurement`: the model and what was measured (``data.measured`` has
-      ``measurement.dof`` columns).
-    - `data`: a :class:`CalibrationData`.
-    - `solver`: ``LeastSquares()``, ``Ridge(mu)`` or ``TruncatedSVD(k)``.
-    - `base_indices`: tuple of flat parameter indices to identify (see
-      :func:`base_parameter_indices`).
-    - `initial_params`: the starting point, nominal by default.
-    - `max_iterations`, `step_tolerance` (m or rad), `divergence_factor`: stopping rules.
-    """
-    if data.measured.ndim != 2 or data.measured.shape[-1] != measurement.dof:
-        raise JaxcalInputError(
-            f"data.measured must have shape (N, {measurement.dof}) for {measurement.dof}-DOF "
-            f"measurement, got {tuple(data.measured.shape)}"
-        )
-    if max_iterations < 1:
-        raise JaxcalInputError(f"max_iterations must be >= 1, got {max_iterations}")
-    if initial_params is None:
-        initial_params = manipulator.nominal_parameters()
-    flat0, unflatten = flatten_parameters(initial_params)
-    base = tuple(int(i) for i in base_indices)
-    index = jnp.asarray(base)
-    n_base = len(base)
-    nan = jnp.asarray(jnp.nan, flat0.dtype)
-
-    # One evaluation of the linearised problem per pass, at the iterate ``state["flat"]``
-    # (update count ``k``): it checks that iterate, decides whether to stop, and gives the next
-    # update. The Jacobian then appears once in the compiled program, which halves its
-    # compilation time against evaluating the start and the last iterate outside the loop.
-    def cond(state):
-        return state["status"] == RUNNING
+    def keep_going(state):
+        size = step_size(state.step)
+        return (state.broke_down == _RUNNING) & (state.k < max_iterations) & (size > step_tolerance) & jnp.isfinite(size)
 
     def body(state):
-        k = state["k"]
-        first = k == 0
-        # Forward kinematics warm-starts from the last good iterate's solutions (the home
-        # configuration at the start): two or three Newton steps instead of five to nine.
-        jacobian, residual, ok, configurations = _weighted_problem(
-            manipulator, measurement, data, state["flat"], unflatten, base, state["configurations"]
-        )
-        norm = jnp.linalg.norm(residual)
-        column_norms = jnp.linalg.norm(jacobian, axis=0)
-        scale = jnp.where(first, jnp.where(column_norms > 0, column_norms, 1.0), state["scale"])
-        norm0 = jnp.where(first, norm, state["norm0"])
-        kinematics_failed = ~ok
+        x = state.x + state.step.step
+        linearisation = problem.linearise(x, state.linearisation.configurations)
+        norm = linearisation.residual_norm
+        kinematics_failed = ~linearisation.converged
         blew_up = ~jnp.isfinite(norm) | (norm > divergence_factor * norm0)
-        bad = kinematics_failed | blew_up
+        broke_down = jnp.where(kinematics_failed, _KINEMATICS_FAILED, jnp.where(blew_up, _DIVERGED, _RUNNING))
+        step = solver.solve(linearisation.jacobian, linearisation.residual, x)
+        accept = broke_down == _RUNNING
+        better = accept & (norm < state.best_norm)
 
-        deviation = (state["flat"][index] - flat0[index]) * scale
-        step = solver.solve(jacobian / scale, residual, deviation)
-        dp = step.step / scale
-        size = jnp.max(jnp.abs(dp))
-        status = jnp.select(
-            [
-                kinematics_failed,
-                blew_up,
-                (k > 0) & (state["last_size"] <= step_tolerance),
-                k >= max_iterations,
-                ~jnp.isfinite(size),
-            ],
-            [KINEMATICS_FAILED, DIVERGED, CONVERGED, MAX_ITERATIONS, DIVERGED],
-            RUNNING,
-        )
-        apply = status == RUNNING
-        # A bad iterate discards the update that led to it: back to the last good iterate.
-        flat = jnp.where(bad, state["last_good"], state["flat"])
-        keep = lambda new, old: jax.tree_util.tree_map(  # noqa: E731
-            lambda a, b: jnp.where(bad, b, a), new, old
-        )
-        step_history = jnp.where(
-            bad & (k > 0), state["step_history"].at[k - 1].set(nan), state["step_history"]
-        )
-        return {
-            "flat": jnp.where(apply, flat.at[index].add(dp), flat),
-            "last_good": flat,
-            "configurations": jnp.where(bad, state["configurations"], configurations),
-            "last_good_norm": jnp.where(bad & ~first, state["last_good_norm"], norm),
-            "k": jnp.where(apply, k + 1, jnp.where(bad, jnp.maximum(k - 1, 0), k)),
-            "status": status,
-            "scale": scale,
-            "norm0": norm0,
-            "last_size": size,
-            "residual_history": state["residual_history"].at[k].set(jnp.where(bad, nan, norm)),
-            "step_history": jnp.where(apply, step_history.at[k].set(size), step_history),
-            "step": keep(step, state["step"]),
-            "initial_step": jax.tree_util.tree_map(
-                lambda a, b: jnp.where(first, a, b), step, state["initial_step"]
+        def choose(condition, new, old):
+            return jax.tree_util.tree_map(lambda a, b: jnp.where(condition, a, b), new, old)
+
+        k = state.k + accept
+        return _State(
+            x=jnp.where(accept, x, state.x),
+            linearisation=choose(accept, linearisation, state.linearisation),
+            step=choose(accept, step, state.step),
+            norm=jnp.where(accept, norm, state.norm),
+            k=k,
+            broke_down=broke_down,
+            best_x=jnp.where(better, x, state.best_x),
+            best_norm=jnp.where(better, norm, state.best_norm),
+            best_step=choose(better, step, state.best_step),
+            residual_history=jnp.where(accept, state.residual_history.at[k].set(norm), state.residual_history),
+            step_history=jnp.where(
+                accept, state.step_history.at[state.k].set(step_size(state.step)), state.step_history
             ),
-        }
+        )
 
-    empty = jnp.full(n_base, nan)
-    init = {
-        "flat": flat0,
-        "last_good": flat0,
-        "configurations": jnp.broadcast_to(
-            manipulator.home_configuration(), (data.n_poses, manipulator.n_configuration)
+    start_broke = jnp.where(~initial.converged, _KINEMATICS_FAILED, jnp.where(jnp.isfinite(norm0), _RUNNING, _DIVERGED))
+    init = _State(
+        x=problem.start,
+        linearisation=initial,
+        step=step0,
+        norm=norm0,
+        k=jnp.asarray(0),
+        broke_down=start_broke,
+        best_x=problem.start,
+        best_norm=norm0,
+        best_step=step0,
+        residual_history=jnp.full(max_iterations + 1, nan).at[0].set(norm0),
+        step_history=jnp.full(max_iterations, nan),
+    )
+    state = jax.lax.while_loop(keep_going, body, init)
+    size = step_size(state.step)
+    converged = (state.broke_down == _RUNNING) & (size <= step_tolerance)
+    status = RESULTS.where(
+        converged,
+        RESULTS.converged,
+        RESULTS.where(
+            state.broke_down == _KINEMATICS_FAILED,
+            RESULTS.kinematics_failed,
+            RESULTS.where(
+                (state.broke_down == _DIVERGED) | ~jnp.isfinite(size), RESULTS.diverged, RESULTS.max_iterations
+            ),
         ),
-        "last_good_norm": nan,
-        "k": jnp.asarray(0),
-        "status": jnp.asarray(RUNNING),
-        "scale": jnp.ones(n_base, flat0.dtype),
-        "norm0": nan,
-        "last_size": nan,
-        "residual_history": jnp.full(max_iterations + 1, nan),
-        "step_history": jnp.full(max_iterations, nan),
-        "step": LinearStep(empty, empty, empty, nan, nan, empty, empty),
-        "initial_step": LinearStep(empty, empty, empty, nan, nan, empty, empty),
-    }
-    state = jax.lax.while_loop(cond, body, init)
-    step, initial = state["step"], state["initial_step"]
+    )
+    x = jnp.where(converged, state.x, state.best_x)
+    final = jax.tree_util.tree_map(lambda a, b: jnp.where(converged, a, b), state.step, state.best_step)
     return IdentificationResult(
-        params=unflatten(state["last_good"]),
-        status=state["status"],
-        iterations=state["k"],
-        residual_history=state["residual_history"],
-        step_history=state["step_history"],
-        initial_residual_norm=state["norm0"],
-        final_residual_norm=state["last_good_norm"],
-        singular_values=step.singular_values,
-        filter_factors=step.filter_factors,
-        condition_number=step.condition_number,
-        effective_rank=step.effective_rank,
-        initial_condition_number=initial.condition_number,
-        projected_residual=step.projected_residual,
-        projected_deviation=step.projected_deviation,
-        initial_singular_values=initial.singular_values,
-        initial_projected_residual=initial.projected_residual,
+        params=problem.parameters(x),
+        coordinates=x,
+        status=status,
+        iterations=state.k,
+        residual_history=state.residual_history,
+        step_history=state.step_history,
+        initial_residual_norm=norm0,
+        final_residual_norm=jnp.where(converged, state.norm, state.best_norm),
+        initial=step0,
+        final=final,
     )
 
 
-@functools.lru_cache(maxsize=32)
-def base_parameter_indices(
-    manipulator: AbstractManipulator, dof: int = 6, n_poses: int = 50, seed: int = 0
-) -> tuple:
-    """Flat indices of the base (identifiable) parameter set of the complete model.
+def raise_if_failed(result: IdentificationResult, what: str = "identification") -> None:
+    """Raise :class:`jaxcal.IdentificationError` (carrying ``result``) unless it converged."""
+    if isinstance(result.iterations, jax.core.Tracer):
+        raise JaxcalInputError("throw=True needs concrete results: under jit or vmap pass throw=False")
+    if np.ndim(result.iterations) != 0:
+        raise JaxcalInputError("throw=True applies to one identification, not to a batch: pass throw=False")
+    if not bool(result.converged):
+        name = str(status_names(result.status))
+        raise IdentificationError(
+            f"{what} ended with {name}: {RESULTS[result.status]} (after {int(result.iterations)} "
+            f"updates; condition number at the start {float(result.initial.condition_number):.3g})",
+            result,
+        )
 
-    Computed at the nominal geometry from ``n_poses`` random poses under ``dof``-DOF
-    measurement at the model's ``measurement_point`` (see :func:`jaxcal.identifiability`).
-    The reference study identifies the 6-DOF base set whatever is measured; pass the ``dof``
-    actually measured for that measurement's own base set.
+
+def identify(
+    problem: CalibrationProblem,
+    solver: AbstractSolver,
+    *,
+    max_iterations: int = DEFAULT_MAX_ITERATIONS,
+    step_tolerance: float = DEFAULT_STEP_TOLERANCE,
+    divergence_factor: float = DEFAULT_DIVERGENCE_FACTOR,
+    throw: bool = False,
+) -> IdentificationResult:
+    """Identify the parameters of ``problem`` with ``solver``; see the module docstring.
+
+    **Arguments:**
+
+    - `problem`: a :class:`jaxcal.CalibrationProblem`.
+    - `solver`: ``LeastSquares()``, ``Ridge(mu)``, ``TruncatedSVD(k)`` or one entry of a
+      stack.
+    - `max_iterations`, `step_tolerance` (m or rad), `divergence_factor`: stopping rules.
+    - `throw`: raise :class:`jaxcal.IdentificationError` unless it converged. Off by default:
+      non-convergence is a result, reported by ``status`` with every diagnostic; batched and
+      traced calls must leave it off.
+
+    Jit- and vmap-compatible with ``throw=False`` (the default).
     """
-    params = manipulator.nominal_parameters()
-    measurement = Measurement(dof=dof, tool_point=manipulator.measurement_point)
-    # The rows of the 6-DOF Jacobian: one compiled Jacobian serves every measurement.
-    six = _six_dof_jacobian(manipulator, n_poses, seed)
-    rows = six.jacobian[:, jnp.asarray(measurement.components), :] * measurement.weights[None, :, None]
-    report = identifiability(rows.reshape(-1, rows.shape[-1]), parameter_names(params))
-    return report.base_indices
-
-
-@functools.lru_cache(maxsize=32)
-def _six_dof_jacobian(manipulator: AbstractManipulator, n_poses: int, seed: int):
-    params = manipulator.nominal_parameters()
-    tasks = sample_tasks(manipulator, jax.random.PRNGKey(seed), n_poses)
-    q = inverse_kinematics(manipulator, params, tasks).actuators
-    return identification_jacobian(manipulator, params, q, Measurement(dof=6, tool_point=manipulator.measurement_point))
-
-
-def status_names(status) -> np.ndarray:
-    """Names of (an array of) status codes."""
-    return np.vectorize(STATUS_NAMES.get)(np.asarray(status))
+    options = IdentificationOptions.checked(max_iterations, step_tolerance, divergence_factor)
+    result = identification_loop(problem, solver, options)
+    if throw:
+        raise_if_failed(result)
+    return result

@@ -1,4 +1,4 @@
-"""Files: the measurement CSV format, parameter JSON files, and atomic writes.
+"""Files: every format jaxcal reads and writes, and the atomic writer.
 
 Measurement CSV (one pose per row)::
 
@@ -16,11 +16,20 @@ Measurement CSV (one pose per row)::
   ``[mm]`` for actuators and positions, ``[rad]`` or ``[deg]`` for angles; values are
   converted to m and rad on reading. A column without a unit is taken in SI units.
 - The measured DOF follow from the pose columns present: x, y, z (3-DOF); plus alpha, beta
-  (5-DOF); plus gamma (6-DOF). Angles as in ``jaxcal``: ``R = Rx(alpha) Ry(beta) Rz(gamma)``.
+  (5-DOF); plus gamma (6-DOF). Angles: R = Rx(alpha) Ry(beta) Rz(gamma).
+- Comma-separated, UTF-8 (a byte-order mark, as spreadsheets write, is accepted).
+
+Targets CSV: one column per task coordinate of the model, with units as above.
+
+Parameter JSON: ``truth.json`` (``jaxcal simulate``: ``"parameters"``) and ``result.json``
+(``jaxcal calibrate``: ``"identified_parameters"`` when it converged), values in SI units by
+name. JSON has no NaN or infinity: a value that is not finite is written as ``null`` and its
+place listed under ``"non_finite_values"``.
 
 Every problem with a file raises :class:`jaxcal.JaxcalInputError` naming the line, row or
-column. Output files are written to a temporary file beside the target and renamed into place,
-so no reader ever sees half a file; input files are only ever read.
+column. Output files are written to a temporary file beside the target and renamed into
+place, so no reader ever sees half a file; new files get the mode the umask gives (0644 under
+umask 022), a file replaced with ``force`` keeps its mode; input files are only ever read.
 """
 
 import csv
@@ -28,12 +37,37 @@ import io
 import json
 import math
 import os
+import stat
 import tempfile
+from typing import NamedTuple
 
 import numpy as np
 
+from ._data import CalibrationData
 from ._errors import JaxcalInputError
-from ._manipulator import POSE_COMPONENT_NAMES
+from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS
+from ._measurement import Measurement
+from ._parameters import parameters_as_dict, parameters_from_dict, parameter_names, parameter_units
+
+MEASUREMENT_FORMAT = """Measurement CSV (one pose per row):
+
+    # jaxcal measurements                      <- comment lines start with '#', anywhere
+    # model: 3prs                              <- optional; checked against --model
+    # measurement_point_m: 0.0, 0.0, -0.1     <- optional; measured point, platform frame
+    # position_std_m: 5e-06                    <- optional; noise std for the weighting
+    # orientation_std_rad: 2e-05               <- optional
+    q0[m],q1[m],q2[m],x[m],y[m],z[m],alpha[rad],beta[rad],weight
+    0.1201,0.1187,0.1243,...
+
+- Header: one column per actuator (the model's actuator names, 'jaxcal models' lists them),
+  one per measured pose component ('x', 'y', 'z', 'alpha', 'beta', 'gamma'), and
+  optionally 'weight' (a positive relative weight per row). Units in brackets: '[m]' or
+  '[mm]' for actuators and positions, '[rad]' or '[deg]' for angles; values are
+  converted to m and rad on reading. A column without a unit is taken in SI units.
+- The measured DOF follow from the pose columns present: x, y, z (3-DOF); plus alpha, beta
+  (5-DOF); plus gamma (6-DOF). Angles: R = Rx(alpha) Ry(beta) Rz(gamma).
+- Comma-separated, UTF-8 (a byte-order mark, as spreadsheets write, is accepted).
+"""
 
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
@@ -44,17 +78,108 @@ _DOF_BY_COMPONENTS = {
 }
 
 
-class MeasurementFile:
-    """A measurement CSV read into SI units.
+# Output: paths and the atomic writer.
 
-    **Attributes:** ``actuators`` (N, n_actuators) m; ``measured`` (N, dof) m and rad;
-    ``weights`` (N,); ``dof``; ``metadata`` (dict of the ``# key: value`` comment lines);
-    ``path``.
-    """
 
-    def __init__(self, path, actuators, measured, weights, dof, metadata):
-        self.path, self.actuators, self.measured = path, actuators, measured
-        self.weights, self.dof, self.metadata = weights, dof, metadata
+def _umask() -> int:
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    current = os.umask(0o022)  # no reading the umask without setting it, elsewhere
+    os.umask(current)
+    return current
+
+
+def check_output_path(path: str, force: bool = False) -> None:
+    """Refuse, before any computation, an output path that cannot be written: a directory, a
+    missing or unwritable directory, or an existing file without ``force``."""
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise JaxcalInputError(f"cannot write {path}: it is a directory")
+    if os.path.lexists(path) and not force:
+        raise JaxcalInputError(f"{path} exists; pass --force to overwrite it")
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise JaxcalInputError(f"cannot write {path}: no directory {directory}")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise JaxcalInputError(f"cannot write {path}: the directory {directory} is not writable")
+    if os.path.exists(path) and not os.access(path, os.W_OK) and not os.access(directory, os.W_OK):
+        raise JaxcalInputError(f"cannot write {path}: permission denied")
+
+
+def write_atomic(path: str, content, force: bool = False) -> None:
+    """Write ``content`` (str, as UTF-8, or bytes) to ``path`` through a temporary file and a
+    rename (see the module docstring for modes). Refuses to replace an existing file unless
+    ``force``; raises :class:`jaxcal.JaxcalInputError` for a path that cannot be written."""
+    path = os.fspath(path)
+    check_output_path(path, force)
+    mode = stat.S_IMODE(os.stat(path).st_mode) if os.path.exists(path) else 0o666 & ~_umask()
+    directory = os.path.dirname(os.path.abspath(path))
+    try:
+        handle, temporary = tempfile.mkstemp(dir=directory, prefix=".jaxcal-", suffix=".tmp")
+    except OSError as error:
+        raise JaxcalInputError(f"cannot write {path}: {error.strerror}") from None
+    try:
+        data = content.encode("utf-8") if isinstance(content, str) else bytes(content)
+        with os.fdopen(handle, "wb") as stream:
+            stream.write(data)
+            os.fchmod(stream.fileno(), mode)
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+
+
+def _json_safe(value, where: str, non_finite: list):
+    if isinstance(value, dict):
+        return {k: _json_safe(v, f"{where}.{k}" if where else str(k), non_finite) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v, f"{where}[{i}]", non_finite) for i, v in enumerate(value)]
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        non_finite.append(where)
+        return None
+    return value
+
+
+def json_text(payload: dict) -> str:
+    """Strict JSON of ``payload``: non-finite numbers become ``null``, listed under
+    ``"non_finite_values"``."""
+    non_finite = []
+    safe = _json_safe(payload, "", non_finite)
+    if non_finite:
+        safe["non_finite_values"] = non_finite
+    return json.dumps(safe, indent=2, allow_nan=False) + "\n"
+
+
+def write_json(path: str, payload: dict, force: bool = False) -> None:
+    write_atomic(path, json_text(payload), force)
+
+
+# Input: CSV.
+
+
+def _read_text(path: str) -> str:
+    try:
+        with open(path, "rb") as handle:
+            raw = handle.read()
+    except IsADirectoryError:
+        raise JaxcalInputError(f"cannot read {path}: it is a directory") from None
+    except OSError as error:
+        raise JaxcalInputError(f"cannot read {path}: {error.strerror}") from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        line = raw[: error.start].count(b"\n") + 1
+        raise JaxcalInputError(
+            f"{path}: line {line} is not UTF-8 (byte 0x{raw[error.start]:02x}); save the file as UTF-8"
+        ) from None
 
 
 def _split_unit(column: str):
@@ -65,13 +190,15 @@ def _split_unit(column: str):
     return name, None
 
 
-def _parse_csv(path: str):
-    """``(metadata, header_line, columns [(name, unit)], data_rows [(line, cells)])``."""
-    try:
-        with open(path, newline="") as handle:
-            text = handle.read()
-    except OSError as error:
-        raise JaxcalInputError(f"cannot read {path}: {error.strerror}") from None
+class _CsvTable(NamedTuple):
+    metadata: dict
+    header_line: int
+    columns: list  # [(name, unit)]
+    rows: list  # [(line number, cells)]
+
+
+def _parse_csv(path: str) -> _CsvTable:
+    text = _read_text(path)
     metadata, rows = {}, []
     for line_number, line in enumerate(text.splitlines(), start=1):
         stripped = line.strip()
@@ -82,16 +209,25 @@ def _parse_csv(path: str):
             if sep:
                 metadata[key.strip()] = value.strip()
             continue
+        if "\x00" in line:
+            raise JaxcalInputError(f"{path}: line {line_number} holds a NUL byte: not a text file")
         rows.append((line_number, next(csv.reader([line]))))
     if not rows:
         raise JaxcalInputError(f"{path}: the file is empty (no header, no rows)")
     header_line, header = rows[0]
+    if len(header) == 1:
+        for delimiter, name in ((";", "semicolons"), ("\t", "tabs")):
+            if delimiter in header[0]:
+                raise JaxcalInputError(
+                    f"{path}: the header (line {header_line}) is separated by {name}; jaxcal reads "
+                    "comma-separated files"
+                )
     columns = [_split_unit(c) for c in header]
     names = [n for n, _ in columns]
     for i, name in enumerate(names):
         if names.index(name) != i:
             raise JaxcalInputError(f"{path}: column {name!r} appears twice in the header")
-    return metadata, header_line, columns, rows[1:]
+    return _CsvTable(metadata, header_line, columns, rows[1:])
 
 
 def _unit_scales(path: str, columns) -> list:
@@ -142,17 +278,70 @@ def _numeric_rows(path: str, columns, data_rows, scales):
     return values
 
 
-def read_measurements(path: str, manipulator) -> MeasurementFile:
-    """Read and validate a measurement CSV for ``manipulator`` (see the module docstring)."""
+class MeasurementFile(NamedTuple):
+    """A measurement CSV read into SI units.
+
+    - `path`: the file.
+    - `data`: the :class:`jaxcal.CalibrationData` (actuators, measured components, weights).
+    - `dof`: 6, 5 or 3, from the pose columns.
+    - `metadata`: the ``# key: value`` comment lines.
+    - `lines`: (N,) the file's line number of each pose.
+    """
+
+    path: str
+    data: CalibrationData
+    dof: int
+    metadata: dict
+    lines: tuple
+
+    def measurement(self, manipulator, position_std=None, orientation_std=None) -> Measurement:
+        """The measurement model of the file: its DOF, its ``# measurement_point_m:`` (or the
+        model's measurement point) and noise std (``# position_std_m:``,
+        ``# orientation_std_rad:``, or the defaults), each overridden when given."""
+
+        def number(key, given, default):
+            if given is not None:
+                return given
+            if key not in self.metadata:
+                return default
+            try:
+                value = float(self.metadata[key])
+            except ValueError:
+                raise JaxcalInputError(f"{self.path}: '# {key}:' is {self.metadata[key]!r}, not a number") from None
+            if not (math.isfinite(value) and value > 0):
+                raise JaxcalInputError(f"{self.path}: '# {key}:' must be a positive number, got {value}")
+            return value
+
+        point = manipulator.measurement_point
+        if "measurement_point_m" in self.metadata:
+            point = tuple(parse_floats(self.metadata["measurement_point_m"], f"{self.path}: '# measurement_point_m:'"))
+            if len(point) != 3:
+                raise JaxcalInputError(f"{self.path}: '# measurement_point_m:' needs 3 numbers (m), got {len(point)}")
+        return Measurement(
+            dof=self.dof,
+            position_std=number("position_std_m", position_std, 5e-6),
+            orientation_std=number("orientation_std_rad", orientation_std, 2e-5),
+            tool_point=point,
+        )
+
+
+def parse_floats(text: str, what: str) -> list:
+    """Comma-separated finite numbers, or a clear error naming the entry."""
+    values = []
+    for i, item in enumerate(text.split(",")):
+        try:
+            value = float(item)
+        except ValueError:
+            raise JaxcalInputError(f"{what}: entry {i + 1} ({item.strip()!r}) is not a number") from None
+        if not math.isfinite(value):
+            raise JaxcalInputError(f"{what}: entry {i + 1} is {item.strip()}, not a finite number")
+        values.append(value)
+    return values
+
+
+def _other_models_columns(path, manipulator, names):
     from .models import MODELS
 
-    metadata, header_line, columns, data_rows = _parse_csv(path)
-    if "model" in metadata and metadata["model"] != manipulator.name:
-        raise JaxcalInputError(
-            f"{path}: the file is for model {metadata['model']!r} (its '# model:' line), "
-            f"not {manipulator.name!r}"
-        )
-    names = [n for n, _ in columns]
     actuator_names = list(manipulator.actuator_names)
     for other_name, other in MODELS.items():
         if other_name != manipulator.name and set(other.actuator_names) <= set(names) and not (
@@ -162,13 +351,25 @@ def read_measurements(path: str, manipulator) -> MeasurementFile:
                 f"{path}: the actuator columns {list(other.actuator_names)} are those of model "
                 f"{other_name!r}, not {manipulator.name!r} (which needs {actuator_names})"
             )
+
+
+def read_measurements(path: str, manipulator) -> MeasurementFile:
+    """Read and validate a measurement CSV for ``manipulator`` (see the module docstring)."""
+    table = _parse_csv(path)
+    metadata, columns, data_rows = table.metadata, table.columns, table.rows
+    if "model" in metadata and metadata["model"] != manipulator.name:
+        raise JaxcalInputError(
+            f"{path}: the file is for model {metadata['model']!r} (its '# model:' line), not {manipulator.name!r}"
+        )
+    names = [n for n, _ in columns]
+    actuator_names = list(manipulator.actuator_names)
+    _other_models_columns(path, manipulator, names)
     known = set(actuator_names) | set(POSE_COMPONENT_NAMES) | {"weight"}
     unknown = [n for n in names if n not in known]
     if unknown:
         raise JaxcalInputError(
-            f"{path}: unknown column {unknown[0]!r} (line {header_line}); expected the actuator "
-            f"columns {actuator_names}, pose components {list(POSE_COMPONENT_NAMES)} and "
-            "optionally 'weight'"
+            f"{path}: unknown column {unknown[0]!r} (line {table.header_line}); expected the actuator "
+            f"columns {actuator_names}, pose components {list(POSE_COMPONENT_NAMES)} and optionally 'weight'"
         )
     missing = [n for n in actuator_names if n not in names]
     if missing:
@@ -188,9 +389,7 @@ def read_measurements(path: str, manipulator) -> MeasurementFile:
     for r, row in enumerate(values, start=1):
         key = row.tobytes()
         if key in seen:
-            raise JaxcalInputError(
-                f"{path}: row {r} (line {data_rows[r - 1][0]}) duplicates row {seen[key]}"
-            )
+            raise JaxcalInputError(f"{path}: row {r} (line {data_rows[r - 1][0]}) duplicates row {seen[key]}")
         seen[key] = r
     actuators = values[:, [names.index(n) for n in actuator_names]]
     lower, upper = (np.asarray(b) for b in zip(*manipulator.stroke))
@@ -207,27 +406,31 @@ def read_measurements(path: str, manipulator) -> MeasurementFile:
         r = bad_weight[0]
         raise JaxcalInputError(f"{path}: row {r + 1} (line {data_rows[r][0]}): weight must be positive")
     measured = values[:, [names.index(n) for n in components]]
-    return MeasurementFile(path, actuators, measured, weights, _DOF_BY_COMPONENTS[components], metadata)
+    data = CalibrationData(actuators, measured, weights)
+    return MeasurementFile(path, data, _DOF_BY_COMPONENTS[components], metadata, tuple(line for line, _ in data_rows))
 
 
-def read_targets(path: str, manipulator):
+def read_targets(path: str, manipulator) -> np.ndarray:
     """Target task coordinates (N, n_task) in SI units from a CSV whose columns are the model's
     task coordinates (``z[mm],alpha[deg],beta[deg]`` for the 3-PRS, ``alpha,beta`` for the
     tracker), in any order, units as in measurement files."""
-    _, header_line, columns, data_rows = _parse_csv(path)
-    names = [n for n, _ in columns]
+    table = _parse_csv(path)
+    names = [n for n, _ in table.columns]
     wanted = list(manipulator.task_names)
     if sorted(names) != sorted(wanted):
         raise JaxcalInputError(
             f"{path}: target columns must be the task coordinates {wanted} of model "
-            f"{manipulator.name!r}, got {names} (line {header_line})"
+            f"{manipulator.name!r}, got {names} (line {table.header_line})"
         )
-    values = _numeric_rows(path, columns, data_rows, _unit_scales(path, columns))
+    values = _numeric_rows(path, table.columns, table.rows, _unit_scales(path, table.columns))
     return values[:, [names.index(n) for n in wanted]]
 
 
-def measurement_csv(manipulator, measurement, actuators, measured, extra_metadata=None) -> str:
-    """Text of a measurement CSV (SI units) for ``measured`` (N, dof) at ``actuators``."""
+# Output formats.
+
+
+def measurement_csv(manipulator, measurement, data: CalibrationData, extra_metadata=None) -> str:
+    """Text of a measurement CSV (SI units) of ``data``."""
     out = io.StringIO()
     out.write("# jaxcal measurements (SI units: m, rad; R = Rx(alpha) Ry(beta) Rz(gamma))\n")
     out.write(f"# model: {manipulator.name}\n")
@@ -236,76 +439,156 @@ def measurement_csv(manipulator, measurement, actuators, measured, extra_metadat
     out.write(f"# orientation_std_rad: {measurement.orientation_std!r}\n")
     for key, value in (extra_metadata or {}).items():
         out.write(f"# {key}: {value}\n")
-    units = measurement.component_units
     header = [f"{n}[m]" for n in manipulator.actuator_names]
-    header += [f"{n}[{u}]" for n, u in zip(measurement.component_names, units)]
+    header += [f"{n}[{u}]" for n, u in zip(measurement.component_names, measurement.component_units)]
     out.write(",".join(header) + "\n")
-    for q, y in zip(np.asarray(actuators), np.asarray(measured)):
+    for q, y in zip(np.asarray(data.actuators), np.asarray(data.measured)):
         out.write(",".join(repr(float(v)) for v in (*q, *y)) + "\n")
     return out.getvalue()
 
 
-def write_atomic(path: str, text: str, force: bool = False) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename.
+def write_measurements(path, manipulator, measurement, data: CalibrationData, extra_metadata=None, force=False):
+    """Write ``data`` as a measurement CSV (see the module docstring)."""
+    write_atomic(path, measurement_csv(manipulator, measurement, data, extra_metadata), force)
 
-    Refuses to replace an existing file unless ``force``.
-    """
-    if os.path.exists(path) and not force:
-        raise JaxcalInputError(f"{path} exists; pass --force to overwrite it")
-    directory = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(directory):
-        raise JaxcalInputError(f"cannot write {path}: no directory {directory}")
-    handle, temporary = tempfile.mkstemp(dir=directory, prefix=".jaxcal-", suffix=".tmp")
+
+def parameters_payload(manipulator, params, **extra) -> dict:
+    """``{"model", "parameters": {name: value}, "units", **extra}``: a ``truth.json``."""
+    return {
+        "model": manipulator.name,
+        "parameters": parameters_as_dict(params),
+        "units": dict(zip(parameter_names(params), parameter_units(params))),
+        **extra,
+    }
+
+
+def _load_json(path: str):
+    text = _read_text(path)
     try:
-        with os.fdopen(handle, "w") as stream:
-            stream.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
-
-
-def write_json(path: str, payload: dict, force: bool = False) -> None:
-    write_atomic(path, json.dumps(payload, indent=2) + "\n", force)
-
-
-def read_parameters_json(path: str, manipulator):
-    """Parameters from a ``truth.json`` (``"parameters"``) or ``result.json``
-    (``"identified_parameters"``), as the model's parameter pytree."""
-    from ._manipulator import flatten_parameters, parameter_names
-
-    try:
-        with open(path) as handle:
-            payload = json.load(handle)
-    except OSError as error:
-        raise JaxcalInputError(f"cannot read {path}: {error.strerror}") from None
+        return json.loads(text)
     except json.JSONDecodeError as error:
         raise JaxcalInputError(f"{path} is not valid JSON: {error}") from None
+
+
+def read_parameters(path: str, manipulator):
+    """Parameters from a ``truth.json`` (``"parameters"``) or ``result.json``
+    (``"identified_parameters"``), as the model's parameter pytree."""
+    payload = _load_json(path)
     if not isinstance(payload, dict):
         raise JaxcalInputError(f"{path}: expected a JSON object")
     if payload.get("model") != manipulator.name:
-        raise JaxcalInputError(
-            f"{path} is for model {payload.get('model')!r}, not {manipulator.name!r}"
-        )
+        raise JaxcalInputError(f"{path} is for model {payload.get('model')!r}, not {manipulator.name!r}")
+    if "identified_parameters" not in payload and "parameters" not in payload:
+        diagnostics = payload.get("diagnostics")
+        if isinstance(diagnostics, dict) and diagnostics.get("converged") is False:
+            raise JaxcalInputError(
+                f"{path}: the identification did not converge ({diagnostics.get('status')}), so the "
+                "file holds no parameters to use"
+            )
+        raise JaxcalInputError(f"{path} has no 'parameters' or 'identified_parameters' object")
     values = payload.get("identified_parameters", payload.get("parameters"))
     if not isinstance(values, dict):
-        raise JaxcalInputError(f"{path} has no 'parameters' or 'identified_parameters' object")
-    nominal = manipulator.nominal_parameters()
-    names = parameter_names(nominal)
-    unknown = sorted(set(values) - set(names))
-    if unknown:
-        raise JaxcalInputError(f"{path}: unknown parameter {unknown[0]!r} for model {manipulator.name}")
-    missing = [n for n in names if n not in values]
-    if missing:
-        raise JaxcalInputError(f"{path}: parameter {missing[0]!r} is missing")
-    flat = []
-    for name in names:
-        value = values[name]
-        if not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise JaxcalInputError(f"{path}: 'parameters' must be an object of name: value")
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise JaxcalInputError(f"{path}: parameter {name!r} = {value!r} is not a finite number")
-        flat.append(float(value))
-    _, unflatten = flatten_parameters(nominal)
-    import jax.numpy as jnp
+    try:
+        return parameters_from_dict(values, manipulator.nominal_parameters())
+    except JaxcalInputError as error:
+        raise JaxcalInputError(f"{path}: {error} (model {manipulator.name})") from None
 
-    return unflatten(jnp.asarray(flat))
+
+def commands_csv(manipulator, targets, inverse, in_output_range, sources: dict) -> str:
+    """Text of a ``jaxcal compensate`` commands CSV: the targets (SI), the actuator commands
+    (empty where not in the workspace), ``in_workspace``, ``in_output_range`` and the full pose
+    the calibrated model predicts (columns ``predicted_<component>``)."""
+    reachable = np.asarray(inverse.converged & inverse.within_stroke)
+    out = io.StringIO()
+    out.write("# jaxcal actuator commands (SI units: m, rad)\n")
+    out.write(f"# model: {manipulator.name}\n")
+    for key, value in sources.items():
+        out.write(f"# {key}: {value}\n")
+    out.write("# in_workspace: 1 if the calibrated model reaches the target inside the stroke; "
+              "commands are left empty where it does not\n")
+    header = [f"{n}[{u}]" for n, u in zip(manipulator.task_names, manipulator.task_units)]
+    header += [f"{n}[m]" for n in manipulator.actuator_names]
+    header += ["in_workspace", "in_output_range"]
+    header += [f"predicted_{n}[{u}]" for n, u in zip(POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS)]
+    out.write(",".join(header) + "\n")
+    actuators, poses = np.asarray(inverse.actuators), np.asarray(inverse.pose)
+    for k in range(targets.shape[0]):
+        cells = [repr(float(v)) for v in targets[k]]
+        if reachable[k]:
+            cells += [repr(float(v)) for v in actuators[k]]
+            tail = [repr(float(v)) for v in poses[k]]
+        else:
+            cells += [""] * manipulator.n_actuators
+            tail = [""] * 6
+        cells += [str(int(reachable[k])), str(int(in_output_range[k]))] + tail
+        out.write(",".join(cells) + "\n")
+    return out.getvalue()
+
+
+def _floats(values) -> list:
+    return np.asarray(values, dtype=np.float64).tolist()
+
+
+def result_payload(problem, calibration, uncertainty, **sources) -> dict:
+    """The ``result.json`` of ``jaxcal calibrate``: the method and its parameter, the
+    identified set, every diagnostic, the uncertainty, and the parameters (under
+    ``"identified_parameters"`` only when the identification converged; otherwise the best
+    iterate is kept for inspection under ``"best_iterate_parameters"``, which no command reads)."""
+    from ._identification import status_names
+
+    identification = calibration.identification
+    iterations = int(identification.iterations)
+    final, initial = identification.final, identification.initial
+    diagnostics = {
+        "status": str(status_names(identification.status)),
+        "converged": bool(identification.converged),
+        "diverged": bool(identification.diverged),
+        "iterations": iterations,
+        "rank": int(identification.rank),
+        "condition_number": float(final.condition_number),
+        "condition_number_at_start": float(initial.condition_number),
+        "effective_rank": float(final.effective_rank),
+        "singular_values": _floats(final.singular_values),
+        "filter_factors": _floats(final.filter_factors),
+        "residual_norm_before": float(identification.initial_residual_norm),
+        "residual_norm_after": float(identification.final_residual_norm),
+        "residual_history": _floats(np.asarray(identification.residual_history)[: iterations + 1]),
+        "step_history": _floats(np.asarray(identification.step_history)[:iterations]),
+    }
+    names = problem.identified_names
+    payload = {
+        "model": problem.manipulator.name,
+        **sources,
+        "dof": problem.measurement.dof,
+        "poses": int(problem.data.n_poses),
+        "method": calibration.method,
+        "parameter": calibration.parameter,
+        "rule": calibration.rule,
+        "identified": names,
+        "diagnostics": diagnostics,
+        "uncertainty": {
+            "standard_errors": dict(zip(names, _floats(uncertainty.standard_errors))),
+            "residual_variance": uncertainty.residual_variance,
+            "degrees_of_freedom": uncertainty.degrees_of_freedom,
+            "correlation_threshold": uncertainty.correlation_threshold,
+            "correlations": [p._asdict() for p in uncertainty.correlations],
+        },
+        "units": dict(zip(parameter_names(identification.params), parameter_units(identification.params))),
+    }
+    key = "identified_parameters" if diagnostics["converged"] else "best_iterate_parameters"
+    payload[key] = parameters_as_dict(identification.params)
+    return payload
+
+
+def write_result(path, problem, calibration, uncertainty, force: bool = False, **sources) -> None:
+    """Write the ``result.json`` of a calibration (see :func:`result_payload`)."""
+    write_json(path, result_payload(problem, calibration, uncertainty, **sources), force)
+
+
+def write_parameters(path, manipulator, params, force: bool = False, **extra) -> None:
+    """Write a parameters file (a ``truth.json``: see :func:`parameters_payload`)."""
+    write_json(path, parameters_payload(manipulator, params, **extra), force)

@@ -13,8 +13,9 @@ import jax.numpy as jnp
 
 from ._errors import JaxcalInputError
 from ._kinematics import check_batch_shape, forward_kinematics
-from ._manipulator import AbstractManipulator, AbstractParameters, flatten_parameters
+from ._manipulator import AbstractManipulator
 from ._measurement import Measurement
+from ._parameters import AbstractParameters, flatten_parameters
 
 
 class IdentificationJacobian(eqx.Module):

@@ -11,8 +11,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ._config import require_float64
 from ._errors import JaxcalInputError
-from ._manipulator import AbstractManipulator, AbstractParameters
+from ._manipulator import AbstractManipulator
+from ._parameters import AbstractParameters
 from ._root import NewtonOptions, newton_root
 
 #: Largest constraint residual (m) at which a Newton solution counts as converged.
@@ -69,8 +71,20 @@ def within_stroke(manipulator: AbstractManipulator, actuators):
     return jnp.all(inside, axis=-1)
 
 
+#: Slack (m or rad) on the output-range limits, so that a grid point on the limit is inside.
+OUTPUT_RANGE_SLACK = 1e-12
+
+
+def within_output_range(manipulator: AbstractManipulator, tasks):
+    """Whether task coordinates (..., n_task), m or rad, lie inside the output range: (...,) bool."""
+    lower, upper = manipulator.output_range_bounds
+    inside = (tasks >= lower - OUTPUT_RANGE_SLACK) & (tasks <= upper + OUTPUT_RANGE_SLACK)
+    return jnp.all(inside, axis=-1)
+
+
 def check_batch_shape(array, size: int, what: str, manipulator: AbstractManipulator):
     """``array`` as a float64 JAX array of shape (size,) or (N, size), or a clear error."""
+    require_float64()
     array = jnp.asarray(array, dtype=jnp.float64)
     if array.ndim not in (1, 2) or array.shape[-1] != size:
         raise JaxcalInputError(

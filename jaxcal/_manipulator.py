@@ -5,8 +5,9 @@ A manipulator is described by two objects, as in Pinocchio's split of ``Model`` 
 - an :class:`AbstractManipulator`: the constant, static description (joint structure, stroke,
   output range, which pose components are the task coordinates) with three pure methods, its
   closed-loop ``constraint``, its ``platform_pose`` and its ``nominal_parameters``;
-- a parameters pytree (an ``eqx.Module`` of arrays, SI units): the geometric parameters that
-  calibration identifies. Every algorithm in jaxcal takes both and works for every manipulator.
+- a parameters pytree (:class:`jaxcal.AbstractParameters`, SI units): the geometric parameters
+  that calibration identifies. Every algorithm in jaxcal takes both and works for every
+  manipulator.
 
 The *configuration* ``x`` is whatever unknowns close the vector loops for given actuator inputs
 ``q``: for the 3-PRS it is the platform pose itself; for the solar tracker it is the three joint
@@ -18,28 +19,16 @@ the angles as in :mod:`jaxcal._rotation` (``R = Rx(alpha) Ry(beta) Rz(gamma)``).
 """
 
 import abc
-import dataclasses
 from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
-from jax.flatten_util import ravel_pytree
+
+from ._parameters import AbstractParameters
 
 POSE_COMPONENT_NAMES = ("x", "y", "z", "alpha", "beta", "gamma")
 POSE_COMPONENT_UNITS = ("m", "m", "m", "rad", "rad", "rad")
-
-
-class AbstractParameters(eqx.Module):
-    """Base of the geometric-parameter pytrees: array fields in SI units.
-
-    Subclasses set ``component_labels`` (field name -> names of the entries along the field's
-    last axis) and ``units`` (field name -> ``"m"`` or ``"rad"``) so that every entry of the
-    flat parameter vector gets a readable name and a unit.
-    """
-
-    component_labels: ClassVar[dict] = {}
-    units: ClassVar[dict] = {}
 
 
 class AbstractManipulator(eqx.Module):
@@ -132,43 +121,3 @@ class AbstractManipulator(eqx.Module):
         """``(lower, upper)`` task-coordinate limits, two (n_task,) arrays in m or rad."""
         bounds = np.asarray(self.output_range, dtype=np.float64)
         return jnp.asarray(bounds[:, 0]), jnp.asarray(bounds[:, 1])
-
-
-def flatten_parameters(params: AbstractParameters):
-    """``(flat, unflatten)``: the parameters as one (n_params,) vector, and the way back."""
-    return ravel_pytree(params)
-
-
-def parameter_names(params: AbstractParameters) -> list:
-    """Readable names of the entries of the flat parameter vector, in its order.
-
-    A field ``base_point`` of shape (3, 3) with labels ``("x", "y", "z")`` gives
-    ``base_point[0].x, base_point[0].y, ..., base_point[2].z``.
-    """
-    names = []
-    for field in dataclasses.fields(params):
-        value = np.asarray(getattr(params, field.name))
-        labels = type(params).component_labels.get(field.name)
-        for index in np.ndindex(value.shape):
-            if labels is not None:
-                leading, last = index[:-1], labels[index[-1]]
-            else:
-                leading, last = index, None
-            name = field.name + "".join(f"[{i}]" for i in leading)
-            names.append(name if last is None else f"{name}.{last}")
-    return names
-
-
-def parameter_units(params: AbstractParameters) -> list:
-    """Unit (``"m"`` or ``"rad"``) of each entry of the flat parameter vector."""
-    units = []
-    for field in dataclasses.fields(params):
-        size = int(np.size(getattr(params, field.name)))
-        units.extend([type(params).units[field.name]] * size)
-    return units
-
-
-def parameters_as_dict(params: AbstractParameters) -> dict:
-    """``{name: value}`` of the flat parameter vector, values as Python floats (SI units)."""
-    flat, _ = flatten_parameters(params)
-    return dict(zip(parameter_names(params), np.asarray(flat).tolist()))

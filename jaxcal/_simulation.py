@@ -9,52 +9,20 @@ its own forward kinematics of those inputs, and the instrument adds Gaussian noi
 measurement model's standard deviations (default 5 um and 2e-5 rad).
 """
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ._data import CalibrationData
 from ._jacobian import predict_measurements
 from ._kinematics import inverse_kinematics, sample_tasks
-from ._manipulator import AbstractManipulator, AbstractParameters, flatten_parameters, parameter_units
+from ._manipulator import AbstractManipulator
 from ._measurement import Measurement
+from ._parameters import AbstractParameters, flatten_parameters, parameter_units
 
 #: Default standard deviation of length / position errors, m.
 LENGTH_ERROR = 1e-4
 #: Default standard deviation of angle errors, rad.
 ANGLE_ERROR = 1e-3
-
-
-class CalibrationData(eqx.Module):
-    """Measurements for identification.
-
-    **Fields:**
-
-    - `actuators`: (N, n_actuators) commanded actuator inputs, m.
-    - `measured`: (N, dof) measured components, m and rad (see :class:`jaxcal.Measurement`).
-    - `row_weights`: (N,) relative weight of each pose (1 by default), multiplying the
-      measurement model's ``1 / std`` weights.
-    """
-
-    actuators: jax.Array
-    measured: jax.Array
-    row_weights: jax.Array
-
-    def __init__(self, actuators, measured, row_weights=None):
-        self.actuators = jnp.asarray(actuators, dtype=jnp.float64)
-        self.measured = jnp.asarray(measured, dtype=jnp.float64)
-        self.row_weights = (
-            jnp.ones(self.actuators.shape[0])
-            if row_weights is None
-            else jnp.asarray(row_weights, dtype=jnp.float64)
-        )
-
-    @property
-    def n_poses(self) -> int:
-        return self.actuators.shape[0]
-
-    def subset(self, index):
-        """The poses ``index`` (an integer array) as a new :class:`CalibrationData`."""
-        return CalibrationData(self.actuators[index], self.measured[index], self.row_weights[index])
 
 
 def perturb_parameters(

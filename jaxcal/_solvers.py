@@ -1,28 +1,29 @@
 """The linear identification step: least squares, ridge (Tikhonov) and truncated SVD.
 
-Each iteration of identification solves the linearised model ``J dp ~= r`` (``J``: weighted,
+Each iteration of identification solves the linearised model ``J dx ~= r`` (``J``: weighted,
 column-scaled identification Jacobian, (m, n); ``r``: weighted residual, (m,)). With the thin
-SVD ``J = U diag(s) V^T``, ridge and truncated SVD are the same formula with different filter
-factors ``f_i`` (Hansen, *Rank-Deficient and Discrete Ill-Posed Problems*, 1998, ch. 4):
+SVD ``J = U diag(s) V^T``, the three methods are one formula with three sets of filter factors
+``f_i`` (Hansen, *Rank-Deficient and Discrete Ill-Posed Problems*, 1998, ch. 4):
 
-    dp = V diag(f / s) U^T r
+    dx = V diag(f / s) U^T r
 
-- least squares (LS): ``f_i = 1``, solved as the reference study defines it, by the normal
-  equations ``dp = (J^T J)^-1 J^T r``, with no truncation: under rank deficiency it fails, as
+- least squares (LS): ``f_i = 1``; solved, as the reference study defines it, by the normal
+  equations ``dx = (J^T J)^-1 J^T r``, with no truncation: under rank deficiency it fails, as
   the study found, and the condition number reports why;
-- ridge estimation (RE): ``f_i = s_i^2 / (s_i^2 + mu)``, i.e. ``dp = (J^T J + mu I)^-1 J^T r``;
+- ridge estimation (RE): ``f_i = s_i^2 / (s_i^2 + mu)``, i.e. ``dx = (J^T J + mu I)^-1 J^T r``;
 - truncated SVD (TSVD): ``f_i = 1`` for the ``k`` largest singular values, 0 for the rest.
 
 Inside an iterative identification the regularised problem is kept the same at every
-iteration: it regularises the total deviation ``x`` of the parameters from their starting
-values, not each update, ``min |J dp - r|^2 + mu |x + dp|^2`` for ridge, whose solution is
+iteration: it regularises the total deviation ``x`` of the identified coordinates from their
+reference values, not each update, ``min |J dx - r|^2 + mu |x + dx|^2`` for ridge, whose
+solution is
 
-    dp = V diag(f / s) U^T r - V diag(1 - f) V^T x,
+    dx = V diag(f / s) U^T r - V diag(1 - f) V^T x,
 
 and the same formula with the TSVD filter factors keeps the discarded directions at their
-starting values. At the first iteration (``x = 0``) it is the plain formula above; without
-the second term the iteration would drift, one update after another, to the unregularised
-least-squares solution. Least squares (``f = 1``) has no second term.
+reference values. At ``x = 0`` it is the plain formula above; without the second term the
+iteration would drift, one update after another, to the unregularised least-squares solution.
+Least squares (``f = 1``) has no second term.
 
 A solver is a small ``eqx.Module`` holding its parameter as an array, so ``jax.vmap`` over a
 stack of solvers sweeps a whole grid of ``mu`` or ``k`` in one compiled call.
@@ -34,21 +35,25 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ._errors import JaxcalInputError
+
 
 class LinearStep(eqx.Module):
     """Result of one linear solve.
 
     **Fields:**
 
-    - `step`: (n,) the parameter update.
+    - `step`: (n,) the update of the identified coordinates.
     - `filter_factors`: (n,) ``f_i`` per singular value (descending order).
     - `singular_values`: (n,) of ``J``, descending.
     - `condition_number`: ``s_max / s_min`` of ``J`` (inf when ``s_min = 0``).
     - `effective_rank`: ``sum(f_i)``, the trace of the resolution matrix.
     - `projected_residual`: (n,) ``U^T r``, the residual in the left singular basis.
     - `projected_deviation`: (n,) ``V^T x``, the regularised deviation in the right singular
-      basis (zero without one). With the residual norm these give the whole linearised
-      problem in its SVD coordinates, which is what the parameter-choice rules read.
+      basis. With the residual norm these give the whole linearised problem in its SVD
+      coordinates, which is what the parameter-choice rules read.
+    - `right_singular_vectors`: (n, n) ``V^T`` (rows: right singular vectors), for the
+      uncertainty and the bias of the estimate.
     """
 
     step: jax.Array
@@ -58,37 +63,38 @@ class LinearStep(eqx.Module):
     effective_rank: jax.Array
     projected_residual: jax.Array
     projected_deviation: jax.Array
+    right_singular_vectors: jax.Array
 
 
-def _condition(s):
-    return jnp.where(s[-1] > 0, s[0] / s[-1], jnp.inf)
+def _filtered_step(jacobian, residual, deviation, filter_factors_of) -> LinearStep:
+    if deviation is None:
+        deviation = jnp.zeros(jacobian.shape[-1], jacobian.dtype)
+    u, s, vt = jnp.linalg.svd(jacobian, full_matrices=False)
+    f = filter_factors_of(s)
+    gain = jnp.where(s > 0, f / jnp.where(s > 0, s, 1.0), 0.0)
+    beta = u.T @ residual
+    projected_deviation = vt @ deviation
+    step = vt.T @ (gain * beta - (1.0 - f) * projected_deviation)
+    condition = jnp.where(s[-1] > 0, s[0] / s[-1], jnp.inf)
+    return LinearStep(step, f, s, condition, jnp.sum(f), beta, projected_deviation, vt)
 
 
-def filtered_solution(u, s, vt, residual, filter_factors):
-    """``V diag(f / s) U^T r`` for the thin SVD ``(u, s, vt)``; zero singular values drop out."""
-    coefficients = jnp.where(s > 0, filter_factors / jnp.where(s > 0, s, 1.0), 0.0)
-    return vt.T @ (coefficients * (u.T @ residual))
+def _normal_equations(jacobian, residual):
+    return jnp.linalg.solve(jacobian.T @ jacobian, jacobian.T @ residual)
 
 
 class AbstractSolver(eqx.Module):
-    """A linear identification step defined by its filter factors."""
+    """A linear identification step, defined by its filter factors (see the module docstring)."""
 
     @abc.abstractmethod
     def filter_factors(self, singular_values):
         """(n,) filter factors for singular values (n,), descending."""
 
+    @abc.abstractmethod
     def solve(self, jacobian, residual, deviation=None) -> LinearStep:
-        """Solve ``jacobian (m, n) @ dp ~= residual (m,)``, regularising ``deviation + dp``.
-
-        ``deviation`` (n,) is the current total deviation from the starting parameters (zero
-        by default); see the module docstring. Needs ``m >= n``.
-        """
-        u, s, vt = jnp.linalg.svd(jacobian, full_matrices=False)
-        f = self.filter_factors(s)
-        step = filtered_solution(u, s, vt, residual, f)
-        projected_deviation = jnp.zeros_like(s) if deviation is None else vt @ deviation
-        step = step - vt.T @ ((1.0 - f) * projected_deviation)
-        return LinearStep(step, f, s, _condition(s), jnp.sum(f), u.T @ residual, projected_deviation)
+        """Solve ``jacobian (m, n) @ dx ~= residual (m,)`` regularising ``deviation + dx``
+        (``deviation`` (n,): the current total deviation from the reference; zero by
+        default). ``m >= n``."""
 
 
 class LeastSquares(AbstractSolver):
@@ -98,10 +104,8 @@ class LeastSquares(AbstractSolver):
         return jnp.ones_like(singular_values)
 
     def solve(self, jacobian, residual, deviation=None) -> LinearStep:
-        svd = AbstractSolver.solve(self, jacobian, residual, deviation)  # for the diagnostics
-        # Nothing is regularised (f = 1): the deviation does not enter the step.
-        step = jnp.linalg.solve(jacobian.T @ jacobian, jacobian.T @ residual)
-        return eqx.tree_at(lambda linear: linear.step, svd, step)
+        diagnostics = _filtered_step(jacobian, residual, deviation, self.filter_factors)
+        return eqx.tree_at(lambda s: s.step, diagnostics, _normal_equations(jacobian, residual))
 
 
 class Ridge(AbstractSolver):
@@ -123,6 +127,9 @@ class Ridge(AbstractSolver):
         s2 = singular_values**2
         return s2 / (s2 + self.ridge_parameter)
 
+    def solve(self, jacobian, residual, deviation=None) -> LinearStep:
+        return _filtered_step(jacobian, residual, deviation, self.filter_factors)
+
 
 class TruncatedSVD(AbstractSolver):
     """Truncated SVD: keep the ``truncation_rank`` largest singular values.
@@ -138,8 +145,11 @@ class TruncatedSVD(AbstractSolver):
         self.truncation_rank = jnp.asarray(truncation_rank, dtype=jnp.int32)
 
     def filter_factors(self, singular_values):
-        index = jnp.arange(singular_values.shape[0])
+        index = jnp.arange(singular_values.shape[-1])
         return (index < self.truncation_rank).astype(singular_values.dtype)
+
+    def solve(self, jacobian, residual, deviation=None) -> LinearStep:
+        return _filtered_step(jacobian, residual, deviation, self.filter_factors)
 
 
 #: Method codes of a :class:`StackedSolver`.
@@ -159,11 +169,16 @@ class StackedSolver(AbstractSolver):
     - `method`: (G,) ``LEAST_SQUARES``, ``RIDGE`` or ``TRUNCATED_SVD``.
     - `ridge_parameter`: (G,) ``mu`` of the ridge entries (ignored by the others).
     - `truncation_rank`: (G,) ``k`` of the truncated-SVD entries (ignored by the others).
+    - `has_least_squares`: whether any entry is least squares (static). Under ``vmap`` every
+      entry evaluates both branches, so a stack without least squares skips its
+      normal-equations solve altogether; a mixed stack pays it for every entry (about 2 % of
+      an identification pass: a 33 x 33 solve beside the Jacobian and the SVD).
     """
 
     method: jax.Array
     ridge_parameter: jax.Array
     truncation_rank: jax.Array
+    has_least_squares: bool = eqx.field(static=True, default=True)
 
     def filter_factors(self, singular_values):
         ridge = Ridge(self.ridge_parameter).filter_factors(singular_values)
@@ -172,32 +187,49 @@ class StackedSolver(AbstractSolver):
         return jnp.where(self.method == RIDGE, ridge, jnp.where(self.method == TRUNCATED_SVD, truncated, ones))
 
     def solve(self, jacobian, residual, deviation=None) -> LinearStep:
-        regularised = AbstractSolver.solve(self, jacobian, residual, deviation)
-        # Least squares by its own normal equations, as LeastSquares solves it.
-        normal = jnp.linalg.solve(jacobian.T @ jacobian, jacobian.T @ residual)
-        step = jnp.where(self.method == LEAST_SQUARES, normal, regularised.step)
-        return eqx.tree_at(lambda linear: linear.step, regularised, step)
+        step = _filtered_step(jacobian, residual, deviation, self.filter_factors)
+        if not self.has_least_squares:
+            return step
+        normal = _normal_equations(jacobian, residual)
+        return eqx.tree_at(lambda s: s.step, step, jnp.where(self.method == LEAST_SQUARES, normal, step.step))
+
+
+def _entries(solver) -> tuple:
+    """``(size, method codes, ridge parameters, truncation ranks)`` of one solver or stack."""
+    if isinstance(solver, StackedSolver):
+        return solver.method.size, solver.method, solver.ridge_parameter, solver.truncation_rank
+    if isinstance(solver, LeastSquares):
+        return 1, jnp.full(1, LEAST_SQUARES, jnp.int32), jnp.zeros(1), jnp.zeros(1, jnp.int32)
+    if isinstance(solver, Ridge):
+        size = solver.ridge_parameter.size
+        return size, jnp.full(size, RIDGE, jnp.int32), solver.ridge_parameter.reshape(-1), jnp.zeros(size, jnp.int32)
+    if isinstance(solver, TruncatedSVD):
+        size = solver.truncation_rank.size
+        return size, jnp.full(size, TRUNCATED_SVD, jnp.int32), jnp.zeros(size), solver.truncation_rank.reshape(-1)
+    raise JaxcalInputError(
+        f"cannot stack a {type(solver).__name__}; only LeastSquares, Ridge, TruncatedSVD and StackedSolver"
+    )
 
 
 def stack_solvers(solvers) -> StackedSolver:
     """One :class:`StackedSolver` (G,) from a sequence of solvers, each a single solver or a
     stack (``Ridge(grid)``), in order: ``stack_solvers([LeastSquares(), Ridge(mus),
     TruncatedSVD(ks)])`` has ``1 + len(mus) + len(ks)`` entries."""
-    methods, ridge, rank = [], [], []
-    for solver in solvers:
-        if isinstance(solver, StackedSolver):
-            methods.append(solver.method), ridge.append(solver.ridge_parameter), rank.append(solver.truncation_rank)
-            continue
-        if isinstance(solver, LeastSquares):
-            size, code = 1, LEAST_SQUARES
-        elif isinstance(solver, Ridge):
-            size, code = solver.ridge_parameter.size, RIDGE
-        elif isinstance(solver, TruncatedSVD):
-            size, code = solver.truncation_rank.size, TRUNCATED_SVD
-        else:
-            raise TypeError(f"cannot stack a {type(solver).__name__}; only LeastSquares, Ridge and TruncatedSVD")
-        methods.append(jnp.full(size, code, jnp.int32))
-        ridge.append(solver.ridge_parameter.reshape(-1) if code == RIDGE else jnp.zeros(size))
-        rank.append(solver.truncation_rank.reshape(-1) if code == TRUNCATED_SVD else jnp.zeros(size, jnp.int32))
-    return StackedSolver(jnp.concatenate(methods), jnp.concatenate(ridge).astype(jnp.float64),
-                         jnp.concatenate(rank).astype(jnp.int32))
+    parts = [_entries(solver) for solver in solvers]
+    if not parts:
+        raise JaxcalInputError("stack_solvers needs at least one solver")
+    method = jnp.concatenate([p[1] for p in parts])
+    has_least_squares = any(
+        isinstance(s, LeastSquares) or (isinstance(s, StackedSolver) and s.has_least_squares) for s in solvers
+    )
+    return StackedSolver(
+        method,
+        jnp.concatenate([p[2] for p in parts]).astype(jnp.float64),
+        jnp.concatenate([p[3] for p in parts]).astype(jnp.int32),
+        has_least_squares,
+    )
+
+
+def stack_size(solver) -> int:
+    """Number of entries of a solver stack (1 for a single solver of scalar parameter)."""
+    return _entries(solver)[0]

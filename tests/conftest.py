@@ -1,17 +1,22 @@
 """Shared fixtures: the two models, their nominal parameters, and random parameter errors."""
 
-import os
-
 import jax
 import pytest
 
 import jaxcal
 
-# No persistent compilation cache: writing some of our executables to JAX's cache crashed
-# (a segmentation fault inside jax's compilation_cache.put_executable_and_time, jax 0.10.2, CPU).
-os.environ["JAXCAL_CACHE_DIR"] = ""
+jaxcal.configure()
 
 MODEL_NAMES = ("3prs", "ru-pus-prs")
+
+
+def run_cli(capsys, *argv):
+    """``(exit status, stdout, stderr)`` of ``jaxcal ARGV`` run in this process."""
+    from jaxcal.cli import main
+
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
 
 
 def perturbed_parameters(params, key):

@@ -7,19 +7,15 @@ import numpy as np
 import pytest
 
 import jaxcal
-from jaxcal.cli import main
+from conftest import run_cli as run
 
 
-def run(capsys, *argv):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
-def test_models_lists_both(capsys):
+def test_models_lists_the_built_in_models(capsys):
     code, out, _ = run(capsys, "models", "--json")
     assert code == 0
-    assert [m["name"] for m in json.loads(out)["models"]] == ["3prs", "ru-pus-prs"]
+    assert [m["name"] for m in json.loads(out)["models"]] == ["3prs", "hexapod", "ru-pus-prs"]
 
 
 def test_params_are_the_nominal_values_in_si_units(capsys):
@@ -58,7 +54,7 @@ def test_identifiability_reports_rank_33_for_the_three_prs(capsys):
 @pytest.mark.parametrize(
     "argv, code, message",
     [
-        (["fk", "--model", "hexapod", "--q", "0.1"], 2, "unknown model 'hexapod'; known models: 3prs, ru-pus-prs"),
+        (["fk", "--model", "delta", "--q", "0.1"], 2, "unknown model 'delta'; known models: 3prs, hexapod, ru-pus-prs"),
         (["fk", "--model", "3prs", "--q", "0.1,0.1"], 2, "has 3 actuators"),
         (["fk", "--model", "3prs", "--q", "0.1,abc,0.1"], 2, "entry 2 ('abc') is not a number"),
         (["fk", "--model", "3prs", "--q", "0.1,nan,0.1"], 2, "entry 2 is nan"),

@@ -17,15 +17,11 @@ def test_planted_redundancies_are_found_with_their_combinations():
     assert report.rank == 3
     assert report.identifiable == ["a", "b_mm", "c"]
     combo, dead = report.unidentifiable
-    assert combo["name"] == "combo"
-    assert set(combo["absorbed_by"]) == {"a", "b_mm"}
-    np.testing.assert_allclose(combo["absorbed_by"]["a"], 2.0, rtol=1e-10)
-    np.testing.assert_allclose(combo["absorbed_by"]["b_mm"], -3e-3, rtol=1e-10)
-    assert dead == {
-        "name": "dead",
-        "absorbed_by": {},
-        "reason": "no effect on the measured components",
-    }
+    assert combo.name == "combo"
+    assert set(combo.absorbed_by) == {"a", "b_mm"}
+    np.testing.assert_allclose(combo.absorbed_by["a"], 2.0, rtol=1e-10)
+    np.testing.assert_allclose(combo.absorbed_by["b_mm"], -3e-3, rtol=1e-10)
+    assert (dead.name, dead.absorbed_by, dead.reason) == ("dead", {}, "no effect on the measured components")
 
 
 def test_rank_does_not_depend_on_column_units():
@@ -43,7 +39,7 @@ def test_rounding_noise_column_is_no_effect_not_identifiable():
     jac[:, 2] = rng.normal(size=30) * 1e-10
     report = jaxcal.identifiability(jac)
     assert report.rank == 2
-    assert report.unidentifiable[0]["reason"] == "no effect on the measured components"
+    assert report.unidentifiable[0].reason == "no effect on the measured components"
 
 
 def test_bad_jacobians_are_rejected_with_the_culprit():
@@ -79,7 +75,7 @@ def test_three_prs_six_dof_has_the_papers_33_identifiable_parameters(three_prs_r
     assert report.rank == 33
     # Per chain, moving the rail's base point along the (vertical) rail is the same as an
     # actuator zero offset: the three eliminated parameters and their combinations.
-    eliminated = {item["name"]: item["absorbed_by"] for item in report.unidentifiable}
+    eliminated = {item.name: item.absorbed_by for item in report.unidentifiable}
     assert set(eliminated) == {f"base_point[{i}].z" for i in range(3)}
     for i in range(3):
         (coefficient,) = eliminated[f"base_point[{i}].z"].values()
@@ -118,7 +114,7 @@ def test_fewer_measured_components_never_identify_more(three_prs_reports):
 def test_solar_tracker_six_dof_redundancies_follow_from_its_geometry():
     manipulator = jaxcal.SolarTracker()
     report, _ = _report(manipulator, 6)
-    eliminated = {item["name"]: item["absorbed_by"] for item in report.unidentifiable}
+    eliminated = {item.name: item.absorbed_by for item in report.unidentifiable}
     # The three RU axes meet in the U centre, so the chain is a spherical joint about it:
     # - points slid along their own axes change nothing (3);
     no_effect = {"column_axis_point.z", "first_axis_point.x", "second_axis_point.y"}

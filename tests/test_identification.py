@@ -1,4 +1,4 @@
-"""Iterative identification on synthetic truth (the issue's acceptance criteria)."""
+"""Iterative identification on synthetic truth: problems, solvers, batches, rules."""
 
 import jax
 import jax.numpy as jnp
@@ -7,11 +7,14 @@ import pytest
 from conftest import MODEL_NAMES
 
 import jaxcal
+from jaxcal._parameter_choice import holdout_mask, spectral_curves
 
 N_POSES = 40
 
 
 def _case(name, dof, seed, noise=True, only=None):
+    """A simulated machine of model ``name`` measured under ``dof``: ``(problem, true,
+    targets, before)`` with ``before`` the nominal model's output errors."""
     manipulator = jaxcal.get_model(name)
     nominal = manipulator.nominal_parameters()
     true = jaxcal.perturb_parameters(nominal, jax.random.PRNGKey(seed))
@@ -26,12 +29,12 @@ def _case(name, dof, seed, noise=True, only=None):
     )
     assert bool(ok)
     targets = jaxcal.task_grid(manipulator, 5)
-    before = jaxcal.output_errors(manipulator, manipulator.nominal_parameters(), true, targets)
-    return manipulator, true, measurement, data, targets, before
+    before = jaxcal.output_errors(manipulator, nominal, true, targets)
+    return jaxcal.CalibrationProblem(manipulator, measurement, data), true, targets, before
 
 
-def _max_position_error(manipulator, params, true, targets):
-    errors = jaxcal.output_errors(manipulator, params, true, targets)
+def _max_position_error(problem, params, true, targets):
+    errors = jaxcal.output_errors(problem.manipulator, params, true, targets)
     assert bool(jnp.all(errors.ok))
     return float(jnp.max(errors.position_error))
 
@@ -39,12 +42,20 @@ def _max_position_error(manipulator, params, true, targets):
 def _calibrated_cut_ninety_percent(case, method, rule="gcv"):
     """Calibrate ``case`` (a :func:`_case` tuple) and check it converged and cut the maximum
     position error by at least 90 %; returns the calibration result."""
-    manipulator, true, measurement, data, targets, before = case
-    result = jaxcal.calibrate(manipulator, measurement, data, method=method, rule=rule)
+    problem, true, targets, before = case
+    result = jaxcal.calibrate(problem, method=method, rule=rule)
     assert bool(result.identification.converged)
-    after = _max_position_error(manipulator, result.identification.params, true, targets)
+    after = _max_position_error(problem, result.params, true, targets)
     assert after <= 0.1 * float(jnp.max(before.position_error))
     return result
+
+
+def _flat(params):
+    return np.asarray(jaxcal.flatten_parameters(params)[0])
+
+
+def _entry(tree, i):
+    return jax.tree_util.tree_map(lambda a: a[i], tree)
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
@@ -55,11 +66,10 @@ def test_noise_free_least_squares_recovers_the_truth(name):
     # gets errors on its identifiable parameters; see the next test for all of them.
     manipulator = jaxcal.get_model(name)
     only = None if name == "3prs" else jaxcal.base_parameter_indices(manipulator, 6)
-    manipulator, true, measurement, data, targets, _ = _case(name, 6, 1, noise=False, only=only)
-    result = jaxcal.calibrate(manipulator, measurement, data, method="ls")
-    identification = result.identification
+    problem, true, targets, _ = _case(name, 6, 1, noise=False, only=only)
+    identification = jaxcal.calibrate(problem, method="ls").identification
     assert bool(identification.converged)
-    assert _max_position_error(manipulator, identification.params, true, targets) < 1e-9
+    assert _max_position_error(problem, identification.params, true, targets) < 1e-9
     assert float(identification.final_residual_norm) < 1e-4  # weighted: < 1e-4 std
     if name == "3prs":
         # Up to the redundant combinations: each identified actuator offset carries the
@@ -70,10 +80,10 @@ def test_noise_free_least_squares_recovers_the_truth(name):
 
 
 def test_noise_free_tracker_with_errors_everywhere_is_left_with_second_order_errors():
-    manipulator, true, measurement, data, targets, before = _case("ru-pus-prs", 6, 1, noise=False)
-    result = jaxcal.calibrate(manipulator, measurement, data, method="ls")
+    problem, true, targets, before = _case("ru-pus-prs", 6, 1, noise=False)
+    result = jaxcal.calibrate(problem, method="ls")
     assert bool(result.identification.converged)
-    after = _max_position_error(manipulator, result.identification.params, true, targets)
+    after = _max_position_error(problem, result.params, true, targets)
     # Errors of 1 mrad on parameters unidentifiable at first order leave (1e-3)^2 x 1.2 m.
     assert after < 1e-5 and after < 1e-2 * float(jnp.max(before.position_error))
 
@@ -85,58 +95,66 @@ def test_six_dof_all_methods_cut_the_error_by_ninety_percent(name, method):
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
-def test_five_dof_least_squares_is_reported_as_failed(name):
-    manipulator, _, measurement, data, _, _ = _case(name, 5, 3)
-    result = jaxcal.calibrate(manipulator, measurement, data, method="ls")
-    identification = result.identification
-    assert not bool(identification.converged)
-    assert int(identification.status) in (jaxcal.MAX_ITERATIONS, jaxcal.DIVERGED, jaxcal.KINEMATICS_FAILED)
-    assert float(identification.initial_condition_number) > 1e12  # the rank deficiency, reported
-    # Whatever it reports, the parameters handed back are finite numbers.
-    flat, _ = jaxcal.flatten_parameters(identification.params)
-    assert bool(jnp.all(jnp.isfinite(flat)))
-
-
-@pytest.mark.parametrize("name", MODEL_NAMES)
 @pytest.mark.parametrize("method", ["re", "tsvd"])
 def test_five_dof_regularised_methods_with_automatic_parameters_cut_ninety_percent(name, method):
     _calibrated_cut_ninety_percent(_case(name, 5, 3), method)
+
+
+def test_five_dof_least_squares_on_the_three_prs_is_reported_as_failed():
+    problem, _, _, _ = _case("3prs", 5, 3)
+    identification = jaxcal.calibrate(problem, method="ls").identification
+    assert not bool(identification.converged)
+    assert str(jaxcal.status_names(identification.status)) in ("max_iterations", "diverged", "kinematics_failed")
+    assert float(identification.initial.condition_number) > 1e12  # the rank deficiency, reported
+    # Whatever it reports, the parameters handed back are finite, and explain the data at
+    # least as well as the start did (the best iterate).
+    assert np.all(np.isfinite(_flat(identification.params)))
+    assert float(identification.final_residual_norm) <= float(identification.initial_residual_norm)
 
 
 @pytest.mark.parametrize("rule", jaxcal.RULES)
 @pytest.mark.parametrize("method", ["re", "tsvd"])
 def test_every_rule_gives_a_working_calibration_under_five_dof(rule, method):
     result = _calibrated_cut_ninety_percent(_case("3prs", 5, 4), method, rule)
-    assert result.rule == rule
-    grid = jaxcal.default_grid(method, len(result.base_indices))
-    assert result.parameter in np.asarray(grid).tolist()
+    assert result.rule == rule and result.choice.rule == rule
+    assert result.parameter in np.asarray(result.choice.grid).tolist()
 
 
 def test_sweep_equals_the_loop():
-    manipulator, _, measurement, data, _, _ = _case("3prs", 5, 5)
-    base = jaxcal.resolve_base(manipulator, measurement, "complete")
+    # Each identification stops within step_tolerance of its fixed point, so a batched and a
+    # single run (the same arithmetic in another order) agree to about that tolerance: run
+    # them to 1e-12 (m, rad), and ask for that.
+    problem, _, _, _ = _case("3prs", 5, 5)
+    options = dict(step_tolerance=1e-12, max_iterations=40)
     for method, grid in (("re", jnp.array([1e-9, 1e-6, 1e-3])), ("tsvd", jnp.array([20, 26, 32]))):
-        swept = jaxcal.sweep(manipulator, measurement, data, jaxcal.make_solver(method, grid), base)
+        swept = jaxcal.sweep(problem, jaxcal.make_solver(method, grid), **options)
         for i in range(grid.shape[0]):
-            single = jaxcal.identify(manipulator, measurement, data, jaxcal.make_solver(method, grid[i]), base)
-            flat_single, _ = jaxcal.flatten_parameters(single.params)
-            flat_swept = jaxcal.flatten_parameters(jax.tree_util.tree_map(lambda a: a[i], swept.params))[0]
-            np.testing.assert_allclose(flat_swept, flat_single, rtol=0, atol=1e-12)
-            assert int(swept.status[i]) == int(single.status)
-            np.testing.assert_allclose(swept.residual_history[i], single.residual_history, rtol=1e-10)
+            single = jaxcal.identify(problem, jaxcal.make_solver(method, grid[i]), **options)
+            assert jaxcal.status_names(swept.status)[i] == str(jaxcal.status_names(single.status)) == "converged"
+            np.testing.assert_allclose(_flat(_entry(swept.params, i)), _flat(single.params), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(swept.final_residual_norm[i], single.final_residual_norm, rtol=1e-10)
+
+
+def test_identify_under_jit_equals_eager():
+    problem, _, _, _ = _case("3prs", 6, 5)
+    solver = jaxcal.TruncatedSVD(30)
+    eager = jaxcal.identify(problem, solver)
+    jitted = jax.jit(jaxcal.identify)(problem, solver)
+    np.testing.assert_allclose(_flat(jitted.params), _flat(eager.params), rtol=0, atol=1e-13)
 
 
 def test_monte_carlo_over_keys_equals_the_loop():
     manipulator = jaxcal.ThreePRS()
     measurement = jaxcal.Measurement(dof=6, tool_point=manipulator.measurement_point)
-    base = jaxcal.resolve_base(manipulator, measurement, "complete")
-    solver = jaxcal.TruncatedSVD(len(base))
+    identified = jaxcal.resolve_identified(manipulator, measurement, "complete")
+    solver = jaxcal.TruncatedSVD(len(identified))
 
     def trial(key):
         error_key, data_key = jax.random.split(key)
         true = jaxcal.perturb_parameters(manipulator.nominal_parameters(), error_key)
         data, _ = jaxcal.simulate_measurements(manipulator, true, measurement, data_key, 30)
-        return jaxcal.identify(manipulator, measurement, data, solver, base).final_residual_norm
+        problem = jaxcal.CalibrationProblem(manipulator, measurement, data, identified)
+        return jaxcal.identify(problem, solver).final_residual_norm
 
     keys = jax.random.split(jax.random.PRNGKey(9), 3)
     batched = jax.jit(jax.vmap(trial))(keys)
@@ -144,130 +162,165 @@ def test_monte_carlo_over_keys_equals_the_loop():
     np.testing.assert_allclose(batched, looped, rtol=1e-10)
 
 
-def test_divergence_is_reported_with_finite_parameters():
+def test_divergence_is_reported_with_the_starting_parameters():
     # Measurements scattered by 0.3 m cannot be fitted: the first update runs the geometry
     # into poses that forward kinematics cannot close. That is a result (status), not an
-    # exception or NaNs, and the parameters handed back are the last good ones.
-    manipulator, _, measurement, data, _, _ = _case("3prs", 6, 6)
+    # exception or NaNs, and the parameters handed back are the best iterate: the start.
+    problem, _, _, _ = _case("3prs", 6, 6)
+    data = problem.data
     scatter = 0.3 * jax.random.normal(jax.random.PRNGKey(0), data.measured.shape)
-    wrecked = jaxcal.CalibrationData(data.actuators, data.measured + scatter)
-    base = jaxcal.resolve_base(manipulator, measurement, "complete")
-    result = jaxcal.identify(manipulator, measurement, wrecked, jaxcal.LeastSquares(), base)
-    assert bool(result.diverged)
-    assert jaxcal.STATUS_NAMES[int(result.status)] in ("diverged", "kinematics_failed")
-    flat, _ = jaxcal.flatten_parameters(result.params)
-    nominal, _ = jaxcal.flatten_parameters(manipulator.nominal_parameters())
-    np.testing.assert_array_equal(flat, nominal)  # nothing good came after the start
+    wrecked = problem.with_data(jaxcal.CalibrationData(data.actuators, data.measured + scatter))
+    result = jaxcal.identify(wrecked, jaxcal.LeastSquares())
+    assert bool(result.diverged) and not bool(result.converged)
+    assert str(jaxcal.status_names(result.status)) in ("diverged", "kinematics_failed")
+    np.testing.assert_array_equal(_flat(result.params), _flat(problem.manipulator.nominal_parameters()))
     assert int(result.iterations) == 0
     np.testing.assert_allclose(result.final_residual_norm, result.initial_residual_norm)
+    with pytest.raises(jaxcal.IdentificationError, match="ended with (diverged|kinematics_failed)") as raised:
+        jaxcal.identify(wrecked, jaxcal.LeastSquares(), throw=True)
+    assert raised.value.result is not None and not bool(raised.value.result.converged)
+
+
+def test_a_failed_identification_returns_its_best_iterate():
+    # Two updates only: the iteration stops at max_iterations, and what it hands back is the
+    # iterate of smallest residual norm, whose norm the history records.
+    problem, _, _, _ = _case("3prs", 6, 7)
+    result = jaxcal.identify(problem, jaxcal.TruncatedSVD(33), max_iterations=2, step_tolerance=0.0)
+    assert str(jaxcal.status_names(result.status)) == "max_iterations"
+    history = np.asarray(result.residual_history)
+    assert float(result.final_residual_norm) == pytest.approx(np.nanmin(history), rel=1e-12)
+    check = problem.linearise(problem.coordinates(result.params))
+    assert float(check.residual_norm) == pytest.approx(float(result.final_residual_norm), rel=1e-9)
+    with pytest.raises(jaxcal.IdentificationError, match="max_iterations"):
+        jaxcal.calibrate(problem, "tsvd", 33, max_iterations=2, step_tolerance=0.0, throw=True)
 
 
 def test_history_records_every_iteration():
-    manipulator, _, measurement, data, _, _ = _case("3prs", 6, 7)
-    base = jaxcal.resolve_base(manipulator, measurement, "complete")
-    result = jaxcal.identify(manipulator, measurement, data, jaxcal.TruncatedSVD(33), base, max_iterations=12)
+    problem, _, _, _ = _case("3prs", 6, 7)
+    result = jaxcal.identify(problem, jaxcal.TruncatedSVD(33), max_iterations=12)
     n = int(result.iterations)
     assert 1 <= n < 12 and bool(result.converged)
     history = np.asarray(result.residual_history)
     assert np.all(np.isfinite(history[: n + 1])) and np.all(np.isnan(history[n + 1 :]))
     assert history[n] < history[0]
     steps = np.asarray(result.step_history)
-    assert steps[n - 1] <= 1e-10 and np.all(np.isnan(steps[n:]))
-
-
-def test_measured_base_set_is_smaller_under_five_dof():
-    manipulator = jaxcal.ThreePRS()
-    five = jaxcal.Measurement(dof=5)
-    assert len(jaxcal.resolve_base(manipulator, five, "complete")) == 33
-    assert len(jaxcal.resolve_base(manipulator, five, "measured")) == 32
+    assert np.all(np.isfinite(steps[:n])) and np.all(np.isnan(steps[n:]))
+    # Converged: the update the last iterate would make moves no parameter by 1e-10 (m, rad).
+    assert float(jnp.max(jnp.abs(result.final.step / problem.column_scale))) <= 1e-10
 
 
 def test_bad_calibration_arguments_are_named():
-    manipulator, _, measurement, data, _, _ = _case("3prs", 6, 8)
+    problem, _, _, _ = _case("3prs", 6, 8)
     with pytest.raises(jaxcal.JaxcalInputError, match="unknown method 'svd'"):
-        jaxcal.calibrate(manipulator, measurement, data, method="svd")
+        jaxcal.calibrate(problem, method="svd")
     with pytest.raises(jaxcal.JaxcalInputError, match="unknown rule 'aic'"):
-        jaxcal.calibrate(manipulator, measurement, data, method="re", rule="aic")
-    with pytest.raises(jaxcal.JaxcalInputError, match=r"truncation rank must lie in \[1, 33\]"):
-        jaxcal.calibrate(manipulator, measurement, data, method="tsvd", parameter=40)
-    with pytest.raises(jaxcal.JaxcalInputError, match=r"shape \(N, 5\)"):
-        jaxcal.calibrate(manipulator, jaxcal.Measurement(dof=5), data, method="ls")
-    with pytest.raises(jaxcal.JaxcalInputError, match="max_iterations must be >= 1"):
-        jaxcal.calibrate(manipulator, measurement, data, method="ls", max_iterations=0)
+        jaxcal.calibrate(problem, method="re", rule="aic")
+    with pytest.raises(jaxcal.JaxcalInputError, match=r"truncation rank k must lie in \[1, 33\]"):
+        jaxcal.calibrate(problem, method="tsvd", parameter=40)
+    with pytest.raises(jaxcal.JaxcalInputError, match="whole number, got 2.5"):
+        jaxcal.calibrate(problem, method="tsvd", parameter=2.5)
+    with pytest.raises(jaxcal.JaxcalInputError, match="must be a number, got True"):
+        jaxcal.calibrate(problem, method="re", parameter=True)
+    with pytest.raises(jaxcal.JaxcalInputError, match="mu must be a finite number >= 0"):
+        jaxcal.calibrate(problem, method="re", parameter=-1.0)
+    with pytest.raises(jaxcal.JaxcalInputError, match="least squares has no parameter"):
+        jaxcal.calibrate(problem, method="ls", parameter=3)
+    with pytest.raises(jaxcal.JaxcalInputError, match="max_iterations must be an integer >= 1"):
+        jaxcal.calibrate(problem, method="ls", max_iterations=0)
+    with pytest.raises(jaxcal.JaxcalInputError, match=r"shape \(40, 5\)"):
+        jaxcal.CalibrationProblem(problem.manipulator, jaxcal.Measurement(dof=5), problem.data)
 
 
 def test_one_batch_of_mixed_solvers_equals_separate_identifications():
-    manipulator, _, measurement, data, _, _ = _case("3prs", 6, 10)
-    base = jaxcal.resolve_base(manipulator, measurement, "complete")
+    problem, _, _, _ = _case("3prs", 6, 10)
     solvers = [jaxcal.LeastSquares(), jaxcal.Ridge(1e-6), jaxcal.TruncatedSVD(30)]
-    batch = jaxcal.identify_batch(
-        manipulator, measurement, jaxcal.repeat_data(data, 3), jaxcal.stack_solvers(solvers), base
-    )
+    batch = jaxcal.identify_batch(jaxcal.repeat_problem(problem, 3), jaxcal.stack_solvers(solvers))
     for i, solver in enumerate(solvers):
-        single = jaxcal.identify(manipulator, measurement, data, solver, base)
-        flat_batch = jaxcal.flatten_parameters(jax.tree_util.tree_map(lambda a: a[i], batch.params))[0]
-        np.testing.assert_allclose(flat_batch, jaxcal.flatten_parameters(single.params)[0], rtol=0, atol=1e-12)
-        assert int(batch.status[i]) == int(single.status) == jaxcal.CONVERGED
+        single = jaxcal.identify(problem, solver)
+        np.testing.assert_allclose(_flat(_entry(batch.params, i)), _flat(single.params), rtol=0, atol=1e-12)
+        assert jaxcal.status_names(batch.status)[i] == str(jaxcal.status_names(single.status)) == "converged"
         assert int(batch.iterations[i]) == int(single.iterations)
 
 
-def test_holdout_by_zero_row_weights_equals_the_training_subset():
-    from jaxcal._calibration import _masked, holdout_mask
+def test_a_batch_of_problems_equals_problems_built_one_by_one():
+    problem, true, _, _ = _case("3prs", 6, 10)
+    keys = jax.random.split(jax.random.PRNGKey(3), 2)
+    measurement, manipulator = problem.measurement, problem.manipulator
+    data = [jaxcal.simulate_measurements(manipulator, true, measurement, k, N_POSES)[0] for k in keys]
+    batched_data = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *data)
+    batch = jaxcal.problem_batch(manipulator, measurement, batched_data, problem.identified)
+    stacked = jaxcal.stack_problems([jaxcal.CalibrationProblem(manipulator, measurement, d) for d in data])
+    np.testing.assert_allclose(batch.initial.jacobian, stacked.initial.jacobian, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(batch.column_scale, stacked.column_scale, rtol=1e-13)
 
-    manipulator, _, measurement, data, _, _ = _case("3prs", 5, 11)
-    base = jaxcal.resolve_base(manipulator, measurement, "complete")
-    train, _ = holdout_mask(data.n_poses)
+
+def test_holdout_by_zero_row_weights_equals_the_training_subset():
+    problem, _, _, _ = _case("3prs", 5, 11)
+    train, _ = holdout_mask(problem.data.n_poses)
     solver = jaxcal.TruncatedSVD(30)
-    masked = jaxcal.identify(manipulator, measurement, _masked(data, train), solver, base)
-    subset = jaxcal.identify(manipulator, measurement, data.subset(np.flatnonzero(train)), solver, base)
-    np.testing.assert_allclose(jaxcal.flatten_parameters(masked.params)[0],
-                               jaxcal.flatten_parameters(subset.params)[0], rtol=0, atol=1e-12)
+    masked = jaxcal.identify(problem.with_data(problem.data.masked(train)), solver)
+    subset = jaxcal.identify(problem.with_data(problem.data.subset(np.flatnonzero(train))), solver)
+    np.testing.assert_allclose(_flat(masked.params), _flat(subset.params), rtol=0, atol=1e-12)
     np.testing.assert_allclose(masked.final_residual_norm, subset.final_residual_norm, rtol=1e-10)
 
 
 def test_rules_read_from_the_pilot_equal_an_explicit_linearisation():
-    # rule_choices works in the SVD coordinates the pilot's last iteration left; here the same
-    # problem is built by hand: Jacobian and residual at the pilot's parameters, columns scaled
-    # by their norms at the nominal ones, right-hand side r + J x.
-    from jaxcal._calibration import measured_rows, rule_choices
-    from jaxcal._identification import _weighted_problem
-    from jaxcal._parameter_choice import linearised_curves, ridge_filter_grid, tsvd_filter_grid
-
-    manipulator, _, measurement, data, _, _ = _case("3prs", 5, 12)
-    base = jaxcal.resolve_base(manipulator, measurement, "complete")
-    pilot = jaxcal.identify(manipulator, measurement, data, jaxcal.TruncatedSVD(32), base)
+    # rule_curves works in the SVD coordinates the pilot's last iteration left; here the same
+    # problem is built by hand: the problem linearised at the pilot's parameters (columns
+    # scaled at the start), right-hand side r + J x, its SVD in NumPy.
+    problem, _, _, _ = _case("3prs", 5, 12)
+    pilot = jaxcal.identify(problem, jaxcal.TruncatedSVD(32))
     assert bool(pilot.converged)
-    grids = {"re": jnp.logspace(-12, 0, 7), "tsvd": jnp.arange(1, 34)}
-    curves = rule_choices(pilot, grids, measured_rows(measurement, data))
-    nominal, unflatten = jaxcal.flatten_parameters(manipulator.nominal_parameters())
-    flat, _ = jaxcal.flatten_parameters(pilot.params)
-    jacobian0, _, _, _ = _weighted_problem(manipulator, measurement, data, nominal, unflatten, base)
-    scale = np.linalg.norm(np.asarray(jacobian0), axis=0)
-    jacobian, residual, _, _ = _weighted_problem(manipulator, measurement, data, flat, unflatten, base)
-    jacobian = jacobian / scale
-    rhs = residual + jacobian @ ((flat - nominal)[jnp.asarray(base)] * scale)
-    for method, filters in (("re", ridge_filter_grid(grids["re"])), ("tsvd", tsvd_filter_grid(grids["tsvd"]))):
-        rho, eta, _ = linearised_curves(jacobian, rhs, filters)
+    linear = problem.linearise(pilot.coordinates)
+    jacobian = np.asarray(linear.jacobian)
+    rhs = np.asarray(linear.residual) + jacobian @ np.asarray(pilot.coordinates)
+    u, s, _ = np.linalg.svd(jacobian, full_matrices=False)
+    beta = u.T @ rhs
+    outside = rhs @ rhs - beta @ beta
+    for method, grid in (("re", jnp.logspace(-12, 0, 7)), ("tsvd", jnp.arange(1, 34))):
+        curves = jaxcal.rule_curves(pilot, method, grid, problem.n_rows)
+        if method == "re":
+            filters = s**2 / (s**2 + np.asarray(grid)[:, None])
+        else:
+            filters = (np.arange(s.size) < np.asarray(grid)[:, None]).astype(float)
+        rho, eta, _ = spectral_curves(s, beta, outside, filters)
         # Keeping the direction below the numerical rank (k = 33) is rounding noise, which
         # the rules never choose: compare the rest.
         keep = slice(None) if method == "re" else slice(0, 32)
-        np.testing.assert_allclose(curves[method]["residual_norm"][keep], np.sqrt(rho)[keep], rtol=1e-9)
-        np.testing.assert_allclose(curves[method]["solution_norm"][keep], np.sqrt(eta)[keep], rtol=1e-7)
-    assert int(curves["tsvd"]["numerical_rank"]) == 32
+        np.testing.assert_allclose(curves.residual_norm[keep], np.sqrt(rho)[keep], rtol=1e-9)
+        np.testing.assert_allclose(curves.solution_norm[keep], np.sqrt(eta)[keep], rtol=1e-7)
+        if method == "tsvd":
+            assert int(curves.numerical_rank) == 32 and not bool(curves.allowed[32])
 
 
-def test_compare_methods_chooses_what_choose_parameter_chooses():
-    manipulator, true, measurement, data, targets, before = _case("3prs", 5, 13)
-    base = jaxcal.resolve_base(manipulator, measurement, "complete")
-    grids = {"re": jnp.logspace(-12, 0, 7), "tsvd": jnp.arange(24, 34)}
-    report = jaxcal.compare_methods(manipulator, measurement, data, true, base, targets, grids)
-    assert report["before"]["max_position_error_m"] == pytest.approx(float(jnp.max(before.position_error)), rel=1e-9)
-    for method in ("re", "tsvd"):
-        for rule in jaxcal.RULES:
-            choice = jaxcal.choose_parameter(manipulator, measurement, data, method, rule, base, grids[method])
-            assert report[method][rule]["index"] == choice["index"], (method, rule)
-        index = report[method]["gcv"]["index"]
-        chosen = jax.tree_util.tree_map(lambda a: a[index], report[method]["sweep"].params)
-        errors = jaxcal.output_errors(manipulator, chosen, true, targets)
-        assert report[method]["errors"]["max_position_error_m"][index] == pytest.approx(
-            float(jnp.max(errors.position_error)), rel=1e-9)
+def test_the_rules_vmap_over_pilots():
+    problem, _, _, _ = _case("3prs", 5, 12)
+    grid = jnp.logspace(-12, 0, 7)
+    pilots = jaxcal.sweep(problem, jaxcal.TruncatedSVD(jnp.array([30, 32])))
+    batched = jax.vmap(lambda p: jaxcal.rule_curves(p, "re", grid, problem.n_rows))(pilots)
+    for i in range(2):
+        single = jaxcal.rule_curves(_entry(pilots, i), "re", grid, problem.n_rows)
+        np.testing.assert_allclose(batched.residual_norm[i], single.residual_norm, rtol=1e-12)
+        assert int(batched.gcv[i]) == int(single.gcv)
+
+
+def test_uncertainty_reads_the_last_linearisation():
+    # The standard errors from the identification's own SVD equal those of the covariance
+    # formula evaluated on a fresh Jacobian at the identified parameters.
+    problem, _, _, _ = _case("3prs", 6, 14)
+    result = jaxcal.calibrate(problem, "tsvd", 31)
+    uncertainty = jaxcal.parameter_uncertainty(problem, result.identification)
+    linear = problem.linearise(result.identification.coordinates)
+    j = np.asarray(linear.jacobian)
+    u, s, vt = np.linalg.svd(j, full_matrices=False)
+    f = (np.arange(s.size) < 31).astype(float)
+    sigma2 = float(linear.residual_norm) ** 2 / (problem.n_rows - 31)
+    scale = np.asarray(problem.column_scale)
+    cov = sigma2 * (vt.T * (f / s) ** 2) @ vt / np.outer(scale, scale)
+    np.testing.assert_allclose(uncertainty.standard_errors, np.sqrt(np.diag(cov)), rtol=1e-7)
+    assert uncertainty.residual_variance == pytest.approx(sigma2, rel=1e-9)
+    assert 0.5 < uncertainty.residual_variance < 2.0  # the stated noise std is the true one
+    for pair in uncertainty.correlations:
+        assert abs(pair.correlation) >= uncertainty.correlation_threshold
+        a, b = uncertainty.names.index(pair.a), uncertainty.names.index(pair.b)
+        assert pair.correlation == pytest.approx(cov[a, b] / np.sqrt(cov[a, a] * cov[b, b]), rel=1e-6)

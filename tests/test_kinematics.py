@@ -147,5 +147,5 @@ def test_wrong_task_shape_names_the_task_coordinates():
 
 
 def test_unknown_model_lists_the_known_ones():
-    with pytest.raises(jaxcal.JaxcalInputError, match="known models: 3prs, ru-pus-prs"):
-        jaxcal.get_model("hexapod")
+    with pytest.raises(jaxcal.JaxcalInputError, match="known models: 3prs, hexapod, ru-pus-prs"):
+        jaxcal.get_model("delta")

@@ -10,16 +10,11 @@ import numpy as np
 import pytest
 
 import jaxcal
-from jaxcal._io import read_measurements
-from jaxcal.cli import main
+from conftest import run_cli as run
 
 HEADER = "q0[m],q1[m],q2[m],x[m],y[m],z[m],alpha[rad],beta[rad],gamma[rad]"
 
 
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 @pytest.fixture(scope="module")
@@ -97,16 +92,16 @@ def test_file_for_another_model(capsys, tmp_path, good_rows):
 
 def test_units_and_comments_are_converted_on_reading(tmp_path, good_rows):
     manipulator = jaxcal.ThreePRS()
-    si = read_measurements(str(_write(tmp_path / "si.csv", HEADER, good_rows)), manipulator)
+    si = jaxcal.read_measurements(str(_write(tmp_path / "si.csv", HEADER, good_rows)), manipulator)
     scaled = [[v * 1e3 for v in row[:6]] + [math.degrees(v) for v in row[6:]] for row in good_rows]
     header = "q0[mm],q1[mm],q2[mm],x[mm],y[mm],z[mm],alpha[deg],beta[deg],gamma[deg]"
     path = _write(tmp_path / "mm.csv", header, scaled, comments=("# a note", "# model: 3prs"))
     text = path.read_text().splitlines()
     text.insert(5, "# a comment between rows")
     path.write_text("\n".join(text) + "\n")
-    converted = read_measurements(str(path), manipulator)
-    np.testing.assert_allclose(converted.actuators, si.actuators, rtol=1e-14)
-    np.testing.assert_allclose(converted.measured, si.measured, rtol=1e-14, atol=1e-18)
+    converted = jaxcal.read_measurements(str(path), manipulator)
+    np.testing.assert_allclose(converted.data.actuators, si.data.actuators, rtol=1e-14)
+    np.testing.assert_allclose(converted.data.measured, si.data.measured, rtol=1e-14, atol=1e-18)
     assert converted.dof == 6
 
 
@@ -123,8 +118,20 @@ def test_result_carries_standard_errors_filter_factors_and_correlations(capsys, 
     # The noise was simulated with the std the file states: the residual variance is ~1.
     assert 0.3 < uncertainty["residual_variance"] < 3.0
     assert len(payload["diagnostics"]["filter_factors"]) == 33
-    for pair in uncertainty["correlations"]:
-        assert abs(pair["correlation"]) >= uncertainty["correlation_threshold"]
+    # Every pair correlated beyond the threshold is listed, and only those: against the
+    # correlations of the covariance formula computed here from a fresh Jacobian.
+    manipulator = jaxcal.ThreePRS()
+    file = jaxcal.read_measurements(str(path), manipulator)
+    problem = jaxcal.CalibrationProblem(manipulator, file.measurement(manipulator), file.data)
+    params = jaxcal.parameters_from_dict(payload["identified_parameters"], manipulator.nominal_parameters())
+    linear = problem.linearise(problem.coordinates(params))
+    u, s, vt = np.linalg.svd(np.asarray(linear.jacobian), full_matrices=False)
+    f = np.asarray(payload["diagnostics"]["filter_factors"])
+    cov = (vt.T * (f / s) ** 2) @ vt
+    corr = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
+    names = problem.identified_names
+    expected = {(names[a], names[b]) for a in range(33) for b in range(a + 1, 33) if abs(corr[a, b]) >= 0.9}
+    assert {(p["a"], p["b"]) for p in uncertainty["correlations"]} == expected
 
 
 def test_an_existing_output_is_not_overwritten_without_force(capsys, tmp_path, good_rows):
@@ -163,7 +170,7 @@ def test_round_trip_simulate_calibrate_evaluate_compensate(capsys, tmp_path, mod
     assert [r["in_workspace"] for r in rows] == ["1", "1", "1", "0"]
     assert all(rows[-1][f"{n}[m]"] == "" for n in manipulator.actuator_names)
     # Execute the commands on the simulated real machine: it reaches the targets.
-    true = jaxcal._io.read_parameters_json(str(truth), manipulator)
+    true = jaxcal.read_parameters(str(truth), manipulator)
     q = jnp.array([[float(r[f"{n}[m]"]) for n in manipulator.actuator_names] for r in rows[:3]])
     achieved = jaxcal.forward_kinematics(manipulator, true, q)
     assert bool(achieved.converged.all())

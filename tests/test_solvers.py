@@ -82,7 +82,7 @@ def test_a_stacked_solver_solves_each_entry_like_its_own_solver(problem):
         expected = solver.solve(jacobian, residual, x)
         np.testing.assert_allclose(steps.step[i], expected.step, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(steps.filter_factors[i], expected.filter_factors, rtol=1e-12)
-    with pytest.raises(TypeError, match="cannot stack"):
+    with pytest.raises(jaxcal.JaxcalInputError, match="cannot stack"):
         jaxcal.stack_solvers([object()])
 
 
@@ -95,3 +95,15 @@ def test_the_step_carries_the_problem_in_svd_coordinates(problem):
     np.testing.assert_allclose(step.projected_residual * step.projected_deviation,
                                (u.T @ np.asarray(residual)) * (vt @ np.asarray(x)), rtol=1e-9)
     np.testing.assert_allclose(np.abs(step.projected_residual), np.abs(u.T @ np.asarray(residual)), rtol=1e-9)
+
+
+def test_a_stack_without_least_squares_skips_the_normal_equations(problem):
+    jacobian, residual = problem
+    stacked = jaxcal.stack_solvers([jaxcal.Ridge(jnp.array([1e-3, 1e-1])), jaxcal.TruncatedSVD(4)])
+    assert not stacked.has_least_squares
+    assert jaxcal.stack_solvers([stacked, jaxcal.LeastSquares()]).has_least_squares
+    jaxpr = str(jax.make_jaxpr(lambda s: s.solve(jacobian, residual))(jax.tree_util.tree_map(lambda a: a[0], stacked)))
+    with_ls = jaxcal.stack_solvers([jaxcal.LeastSquares()])
+    jaxpr_ls = str(jax.make_jaxpr(lambda s: s.solve(jacobian, residual))(jax.tree_util.tree_map(lambda a: a[0], with_ls)))
+    # The normal equations are an LU solve; the SVD path has none.
+    assert "lu" not in jaxpr and "lu" in jaxpr_ls

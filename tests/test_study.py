@@ -65,12 +65,17 @@ _MONTE_CARLO = textwrap.dedent(
     import jax, numpy as np
     import jaxcal
     from jaxcal.study import StudySettings, monte_carlo
+    jaxcal.configure()
     settings = StudySettings(n_poses=16, ridge_grid_size=6, max_iterations=8)
     robot = jaxcal.get_model("3prs")
     out = monte_carlo(robot, 6, settings, 5, jax.random.PRNGKey(3), jaxcal.task_grid(robot, 2),
                       methods=("tsvd",))
     json.dump({"devices": jax.device_count(),
-               **{k: np.asarray(v, float).tolist() for k, v in out.items()}}, sys.stdout)
+               "before": np.asarray(out.before.max_position_error).tolist(),
+               "tsvd": np.asarray(out.errors["tsvd"].max_position_error).tolist(),
+               "tsvd_tilt": np.asarray(out.errors["tsvd"].max_tilt_error).tolist(),
+               "tsvd_converged": out.converged("tsvd").tolist(),
+               "tsvd_k": np.asarray(out.parameter["tsvd"], float).tolist()}, sys.stdout)
     """
 )
 
@@ -95,7 +100,7 @@ def test_monte_carlo_sharded_over_four_devices_equals_one_device():
     runs = [_start_monte_carlo(1), _start_monte_carlo(4)]
     one, four = (_result(p) for p in runs)
     assert (one["devices"], four["devices"]) == (1, 4)
-    for name in ("before", "tsvd", "tsvd_converged", "tsvd_orientation"):
+    for name in ("before", "tsvd", "tsvd_converged", "tsvd_tilt", "tsvd_k"):
         assert len(one[name]) == 5
         np.testing.assert_allclose(four[name], one[name], rtol=1e-9, atol=1e-15)
 

@@ -4,13 +4,10 @@ import json
 
 import pytest
 
+from conftest import run_cli as run
 from jaxcal.cli import main
 
 
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 @pytest.fixture(scope="module")
@@ -59,8 +56,9 @@ def test_least_squares_under_five_dof_fails_without_handing_out_parameters(capsy
     assert code == 1 and "no identified parameters" in err
     payload = json.loads(result.read_text())
     assert "identified_parameters" not in payload and not payload["diagnostics"]["converged"]
+    assert "best_iterate_parameters" in payload
     code, _, err = run(capsys, "evaluate", "--model", "3prs", "--params", result, "--truth", truth)
-    assert code == 2 and "no 'parameters' or 'identified_parameters'" in err
+    assert code == 2 and "the identification did not converge (" in err
 
 
 def test_outputs_are_not_overwritten_without_force(capsys, simulated):

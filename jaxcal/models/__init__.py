@@ -1,24 +1,16 @@
-"""The manipulators jaxcal knows, by name. Adding one: write a module like ``_three_prs.py``
-and list its class here."""
+"""The manipulators: one small module per model, and :func:`get_model` (``_registry.py``),
+which also loads models written outside jaxcal. Adding a built-in model: write a module like
+``_three_prs.py`` and list its class in ``_registry.MODELS``."""
 
-from .._errors import JaxcalInputError
+from ._hexapod import Hexapod, HexapodParameters
+from ._registry import MODELS, get_model
 from ._solar_tracker import SolarTracker, SolarTrackerParameters
 from ._three_prs import ThreePRS, ThreePRSParameters
 
-MODELS = {cls.name: cls for cls in (ThreePRS, SolarTracker)}
-
-
-def get_model(name: str):
-    """A manipulator with its default design, by name (see ``MODELS``)."""
-    try:
-        return MODELS[name]()
-    except KeyError:
-        known = ", ".join(sorted(MODELS))
-        raise JaxcalInputError(f"unknown model {name!r}; known models: {known}") from None
-
-
 __all__ = [
     "MODELS",
+    "Hexapod",
+    "HexapodParameters",
     "SolarTracker",
     "SolarTrackerParameters",
     "ThreePRS",

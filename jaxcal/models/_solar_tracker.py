@@ -42,7 +42,8 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from .._manipulator import AbstractManipulator, AbstractParameters
+from .._manipulator import AbstractManipulator
+from .._parameters import AbstractParameters
 from .._rotation import (
     angles_from_rotation,
     axis_angle_rotation,

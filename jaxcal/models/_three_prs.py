@@ -36,7 +36,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._manipulator import AbstractManipulator, AbstractParameters
+from .._manipulator import AbstractManipulator
+from .._parameters import AbstractParameters
 from .._rotation import (
     direction_from_azimuth_elevation,
     direction_from_tilts,

@@ -3,14 +3,17 @@
 import json
 import os
 import time
+from typing import NamedTuple
 
 import jax
 
 from .._io import write_atomic
+from .._kinematics import task_grid
 from ..models import get_model
 from . import _figures, _report
-from ._cases import acceptable_range, run_case
-from ._monte_carlo import monte_carlo, summarise
+from ._cases import StudyCase, acceptable_range, run_case
+from ._comparison import MethodComparison, compare_methods
+from ._monte_carlo import MonteCarloSamples, monte_carlo, summarise
 from ._settings import StudySettings
 
 MODELS = ("3prs", "ru-pus-prs")
@@ -23,11 +26,29 @@ def _chain_filter(model):
     return lambda name: name.startswith("prs_")
 
 
-def reproduce(directory: str, settings: StudySettings = StudySettings(), progress=print) -> dict:
-    """Run the whole study and write its tables, figures and ``report.md`` into ``directory``.
+class Finding(NamedTuple):
+    """One of the reference study's claims, as this run judges it."""
 
-    Returns a JSON-ready summary (also written as ``summary.json``).
-    """
+    claim: str
+    verdict: str
+    evidence: str
+
+
+class Reproduction(NamedTuple):
+    """Result of :func:`reproduce`: the cases, the findings, the Monte Carlo summaries
+    (``{"model/dof": (MethodSummary, ...)}``), the run time (s) and ``summary`` (what
+    ``summary.json`` holds)."""
+
+    cases: list
+    findings: list
+    monte_carlo: dict
+    seconds: float
+    summary: dict
+
+
+def reproduce(directory: str, settings: StudySettings = StudySettings(), progress=print) -> Reproduction:
+    """Run the whole study and write its tables, figures, ``report.md`` and ``summary.json``
+    into ``directory``."""
     os.makedirs(directory, exist_ok=True)
     start = time.perf_counter()
     cases = []
@@ -49,22 +70,22 @@ def reproduce(directory: str, settings: StudySettings = StudySettings(), progres
                         + _report.write_table(directory, f"table3_{model}_output_range",
                                               ["coordinate", "lower", "upper", "unit"], _report.output_range_table(manipulator)))
     for case in cases:
-        chain = "chain 0" if case["model"] == "3prs" else "the PRS chain"
-        name = f"table5_{case['model']}_{case['dof']}dof_identified_parameters"
+        chain = "chain 0" if case.model == "3prs" else "the PRS chain"
+        name = f"table5_{case.model}_{case.dof}dof_identified_parameters"
         sections.append(
-            f"### Identified against true errors, {case['model']}, {chain}, {case['dof']}-DOF (Tables 5-6)\n\n"
+            f"### Identified against true errors, {case.model}, {chain}, {case.dof}-DOF (Tables 5-6)\n\n"
             "Deviations from nominal, SI units. *true combined*: the true error plus the errors of "
             "the eliminated parameters this one absorbs: what identification can recover.\n\n"
             + _report.write_table(directory, name,
                                   ["parameter", "unit", "true", "true combined", "LS", "RE", "TSVD"],
-                                  _report.identified_table(case, _chain_filter(case["model"]))))
+                                  _report.identified_table(case, _chain_filter(case.model))))
     output_table = _report.write_table(directory, "table7_output_errors", _report.OUTPUT_ERROR_HEADER,
                                        _report.output_error_rows(cases))
     rules_table = _report.write_table(directory, "rules", _report.RULE_HEADER, _report.rule_rows(cases))
 
     progress("drawing figures")
     for model in MODELS:
-        model_cases = [c for c in cases if c["model"] == model]
+        model_cases = [c for c in cases if c.model == model]
         _figures.error_against_parameter(model_cases, "re", os.path.join(directory, f"fig_{model}_error_vs_mu.png"))
         _figures.error_against_parameter(model_cases, "tsvd", os.path.join(directory, f"fig_{model}_error_vs_k.png"))
         _figures.iteration_histories(model_cases, os.path.join(directory, f"fig_{model}_iterations.png"))
@@ -75,8 +96,6 @@ def reproduce(directory: str, settings: StudySettings = StudySettings(), progres
         rows = []
         for model in MODELS:
             manipulator = get_model(model)
-            from .._kinematics import task_grid
-
             targets = task_grid(manipulator, settings.points_for(model))
             for dof in DOFS:
                 progress(f"{model}, {dof}-DOF: Monte Carlo over {settings.trials} trials "
@@ -85,17 +104,18 @@ def reproduce(directory: str, settings: StudySettings = StudySettings(), progres
                 samples = monte_carlo(manipulator, dof, settings, settings.trials, key, targets)
                 summary = summarise(samples)
                 monte_carlo_summary[f"{model}/{dof}"] = summary
-                for method, values in summary.items():
+                for values in summary:
+                    method = values.name
                     rows.append([model, dof, method.upper() if method != "before" else "before",
-                                 f"{values['median_m'] * 1e6:.4g}", f"{values['p90_m'] * 1e6:.4g}",
-                                 values["failed_trials"]])
+                                 f"{values.median_m * 1e6:.4g}", f"{values.p90_m * 1e6:.4g}",
+                                 values.failed_trials])
         mc_table = _report.write_table(directory, "monte_carlo",
                                        ["model", "dof", "method", "median max pos (um)", "p90 max pos (um)",
                                         "failed trials"], rows)
     elapsed = time.perf_counter() - start
 
     progress("writing report.md")
-    findings = _report.findings(cases)
+    findings = [Finding(*f) for f in _report.findings(cases)]
     lines = [
         "# jaxcal reproduction of the reference study",
         "",
@@ -150,21 +170,33 @@ def reproduce(directory: str, settings: StudySettings = StudySettings(), progres
         "settings": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(settings).items()},
         "cases": [
             {
-                "model": c["model"], "dof": c["dof"], "before": c["before"],
-                "status": c["status"],
-                "after": {m: c["results"][m]["errors"] for m in ("ls", "re", "tsvd")},
-                "parameters": {m: c["results"][m]["parameter"] for m in ("re", "tsvd")},
-                "rules": {m: {r: {k: v for k, v in choice.items()} for r, choice in c["rules"][m].items()}
+                "model": c.model, "dof": c.dof, "before": c.before.as_dict(),
+                "status": {m: c.status(m) for m in ("ls", "re", "tsvd")},
+                "after": {m: c.results[m].errors.as_dict() for m in ("ls", "re", "tsvd")},
+                "parameters": {m: c.results[m].parameter for m in ("re", "tsvd")},
+                "rules": {m: {r: outcome._asdict() for r, outcome in c.comparison.grids[m].rules.items()}
                           for m in ("re", "tsvd")},
-                "acceptable_range": {m: acceptable_range(c, m) for m in ("re", "tsvd")},
+                "acceptable_range": {m: acceptable_range(c, m)._asdict() for m in ("re", "tsvd")},
             }
             for c in cases
         ],
-        "findings": [{"claim": a, "verdict": b, "evidence": e} for a, b, e in findings],
-        "monte_carlo": monte_carlo_summary,
+        "findings": [f._asdict() for f in findings],
+        "monte_carlo": {k: [s._asdict() for s in v] for k, v in monte_carlo_summary.items()},
     }
     write_atomic(os.path.join(directory, "summary.json"), json.dumps(summary, indent=2, default=float) + "\n", force=True)
-    return summary
+    return Reproduction(cases, findings, monte_carlo_summary, elapsed, summary)
 
 
-__all__ = ["StudySettings", "reproduce", "monte_carlo", "summarise", "run_case"]
+__all__ = [
+    "Finding",
+    "MethodComparison",
+    "MonteCarloSamples",
+    "Reproduction",
+    "StudyCase",
+    "StudySettings",
+    "compare_methods",
+    "monte_carlo",
+    "reproduce",
+    "run_case",
+    "summarise",
+]

@@ -4,10 +4,13 @@ Figures are built as ``matplotlib.figure.Figure`` objects, not through ``pyplot`
 importing jaxcal never changes the user's matplotlib backend (a notebook keeps its inline one).
 """
 
+import io
+
 import numpy as np
 from matplotlib.figure import Figure
 
-from .._parameter_choice import RULES
+from .._io import write_atomic
+from .._methods import RULES
 
 _MARKERS = {"gcv": "o", "lcurve": "s", "discrepancy": "^", "holdout": "D"}
 
@@ -19,7 +22,9 @@ def _subplots(ncols, figsize):
 
 def _save(figure, path):
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    buffer = io.BytesIO()
+    figure.savefig(buffer, dpi=110, format="png")
+    write_atomic(path, buffer.getvalue(), force=True)
 
 
 def error_against_parameter(cases, method: str, path: str) -> None:
@@ -27,20 +32,20 @@ def error_against_parameter(cases, method: str, path: str) -> None:
     rules' choices marked (the reference study's Figs. 6, 8, 10 and 11)."""
     figure, axes = _subplots(len(cases), (5.2 * len(cases), 4))
     for axis, case in zip(axes[0], cases):
-        comparison = case["results"][method]["comparison"]
-        grid, errors = comparison["grid"], comparison["max_position_error"] * 1e6
+        comparison = case.comparison.grids[method]
+        grid, errors = comparison.grid, comparison.max_position_error * 1e6
         axis.plot(grid, np.where(np.isfinite(errors), errors, np.nan), "-", color="C0", label="after calibration")
         for rule in RULES:
-            index = comparison[rule]["index"]
+            index = comparison.rules[rule].index
             axis.plot(grid[index], errors[index], _MARKERS[rule], mfc="none", ms=9, label=rule)
-        best = comparison["optimum"]["index"]
+        best = comparison.optimum
         axis.plot(grid[best], errors[best], "*", color="k", ms=10, label="grid optimum")
         if method == "re":
             axis.set_xscale("log")
         axis.set_yscale("log")
         axis.set_xlabel("ridge parameter mu (dimensionless)" if method == "re" else "truncation rank k")
         axis.set_ylabel("max position error (um)")
-        axis.set_title(f"{case['model']}, {case['dof']}-DOF (before: {case['before']['max_position_error_m'] * 1e6:.0f} um)")
+        axis.set_title(f"{case.model}, {case.dof}-DOF (before: {float(case.before.max_position_error) * 1e6:.0f} um)")
         axis.grid(True, which="both", alpha=0.3)
     axes[0][0].legend(fontsize=8)
     _save(figure, path)
@@ -51,13 +56,13 @@ def iteration_histories(cases, path: str) -> None:
     figure, axes = _subplots(len(cases), (5.2 * len(cases), 4))
     for axis, case in zip(axes[0], cases):
         for method in ("ls", "re", "tsvd"):
-            identification = case["results"][method]["identification"]
+            identification = case.results[method].identification
             history = np.asarray(identification.residual_history)
             axis.semilogy(np.arange(history.size), history, "o-", ms=3,
-                          label=f"{method.upper()} ({case['status'][method]})")
+                          label=f"{method.upper()} ({case.status(method)})")
         axis.set_xlabel("iteration")
         axis.set_ylabel("weighted residual norm")
-        axis.set_title(f"{case['model']}, {case['dof']}-DOF")
+        axis.set_title(f"{case.model}, {case.dof}-DOF")
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=8)
     _save(figure, path)
@@ -68,10 +73,10 @@ def singular_spectra(cases, path: str) -> None:
     figure, axes = _subplots(1, (6, 4))
     axis = axes[0][0]
     for case in cases:
-        s = case["identifiability"].singular_values
+        s = case.identifiability.singular_values
         s = s / s[0]
         axis.semilogy(np.arange(1, s.size + 1), np.maximum(s, 1e-18), "o-", ms=3,
-                      label=f"{case['model']}, {case['dof']}-DOF (rank {case['identifiability'].rank})")
+                      label=f"{case.model}, {case.dof}-DOF (rank {case.identifiability.rank})")
     axis.axhline(1e-8, color="k", ls="--", lw=0.8, label="rank tolerance")
     axis.set_xlabel("index")
     axis.set_ylabel("singular value / largest")

@@ -13,27 +13,23 @@ time, and trials being independent, they never communicate. (An SPMD program ove
 several host devices, the SVDs inside the identification's ``while_loop`` then deadlocked.)
 """
 
+from typing import NamedTuple
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import SingleDeviceSharding
 
-from .._calibration import (
-    default_grid,
-    identify_batch,
-    make_solver,
-    measured_rows,
-    pilot_rank,
-    resolve_base,
-    rule_choices,
-)
-from .._evaluation import output_error_statistics
+from .._batch import identify_batch, problem_batch
+from .._evaluation import OutputErrorStatistics, output_error_statistics
+from .._identifiability import resolve_identified
+from .._identification import status_names
 from .._measurement import Measurement
+from .._methods import METHODS, default_grid, make_solver
+from .._parameter_choice import pilot_rank, rule_curves
 from .._simulation import perturb_parameters, simulate_measurements
 from .._solvers import LeastSquares, TruncatedSVD, stack_solvers
-
-METHODS = ("ls", "re", "tsvd")
 
 
 def _pad(keys):
@@ -50,7 +46,7 @@ def _on_devices(stage, shared: tuple, batched: tuple):
     devices = jax.devices()
     if len(devices) == 1:
         return stage(*shared, *batched)
-    size = jax.tree_util.tree_leaves(batched)[0].shape[0] // len(devices)
+    size = next(a for a in jax.tree_util.tree_leaves(batched) if eqx.is_array(a)).shape[0] // len(devices)
 
     def to(device, tree, part=None):
         def place(a):
@@ -64,8 +60,10 @@ def _on_devices(stage, shared: tuple, batched: tuple):
         stage(*to(device, shared), *to(device, batched, slice(i * size, (i + 1) * size)))
         for i, device in enumerate(devices)
     ]
-    return jax.tree_util.tree_map(
-        lambda *parts: jnp.concatenate([jax.device_put(p, devices[0]) for p in parts]), *blocks)
+    dynamic, static = zip(*(eqx.partition(block, eqx.is_array) for block in blocks))
+    joined = jax.tree_util.tree_map(
+        lambda *parts: jnp.concatenate([jax.device_put(p, devices[0]) for p in parts]), *dynamic)
+    return eqx.combine(joined, static[0])
 
 
 @eqx.filter_jit
@@ -81,74 +79,129 @@ def _simulate(manipulator, measurement, settings_tuple, keys):
     return jax.vmap(one)(keys)
 
 
+def _problems_stage(manipulator, measurement, identified, data):
+    return problem_batch(manipulator, measurement, data, identified)
+
+
 @eqx.filter_jit
-def _gcv_values(measurement, grids, data, pilots):
-    def one(d, pilot):
-        curves = rule_choices(pilot, grids, measured_rows(measurement, d))
-        return {method: grid[curves[method]["gcv"]] for method, grid in grids.items()}
+def _gcv_values(grids, problems, pilots):
+    def one(problem, pilot):
+        return {m: grid[rule_curves(pilot, m, grid, problem.n_rows).gcv] for m, grid in grids.items()}
 
-    return jax.vmap(one)(data, pilots)
+    return eqx.filter_vmap(one)(problems, pilots)
 
 
-def _identify_stage(manipulator, measurement, base, iterations, data, solvers):
-    return identify_batch(manipulator, measurement, data, solvers, base, max_iterations=iterations)
+def _identify_stage(iterations, problems, solvers):
+    return identify_batch(problems, solvers, max_iterations=iterations)
 
 
 def _statistics_stage(manipulator, targets, params, true):
-    return output_error_statistics(manipulator, params, true, targets)
+    return output_error_statistics(manipulator, params, true, targets, true_batched=True)
 
 
 def _tile(tree, count: int):
-    return jax.tree_util.tree_map(lambda a: jnp.concatenate([a] * count), tree)
+    dynamic, static = eqx.partition(tree, eqx.is_array)
+    return eqx.combine(jax.tree_util.tree_map(lambda a: jnp.concatenate([a] * count), dynamic), static)
 
 
-def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets, methods=METHODS) -> dict:
-    """Output errors over ``trials`` realisations: ``{name: (trials,) array}`` (m, rad), for
-    each of ``methods`` (``"ls"``, ``"re"``, ``"tsvd"``) and before calibration."""
+class MonteCarloSamples(eqx.Module):
+    """Per-trial results of :func:`monte_carlo` (leading axis T on every array).
+
+    **Fields:** `before` (the nominal model's :class:`jaxcal.OutputErrorStatistics`);
+    `errors`, `status`, `iterations`, `parameter` (``{method: ...}``: statistics, status names,
+    update counts, and the GCV choice of mu or k; NaN for LS); `simulation_ok` (every pose of
+    the simulated machine was reached).
+    """
+
+    before: OutputErrorStatistics
+    errors: dict
+    status: dict
+    iterations: dict
+    parameter: dict
+    simulation_ok: np.ndarray
+
+    @property
+    def methods(self) -> tuple:
+        return tuple(self.errors)
+
+    def converged(self, method: str) -> np.ndarray:
+        return self.status[method] == "converged"
+
+
+def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets, methods=tuple(METHODS)) -> MonteCarloSamples:
+    """Output errors over ``trials`` realisations of errors and noise, for each of
+    ``methods`` and before calibration (see the module docstring)."""
     measurement = Measurement(
         dof=dof,
         position_std=settings.position_std,
         orientation_std=settings.orientation_std,
         tool_point=manipulator.measurement_point,
     )
-    base = resolve_base(manipulator, measurement, "complete")
+    identified = resolve_identified(manipulator, measurement, "complete")
     keys = _pad(jax.random.split(key, trials))
     count = keys.shape[0]
     settings_tuple = (settings.n_poses, settings.length_error, settings.angle_error)
     true, data, ok = _on_devices(_simulate, (manipulator, measurement, settings_tuple), (keys,))
-    identify_args = (manipulator, measurement, base, settings.max_iterations)
-    pilot_solvers = stack_solvers([TruncatedSVD(jnp.full(count, pilot_rank(manipulator, measurement, base)))])
-    pilot = _on_devices(_identify_stage, identify_args, (data, pilot_solvers))
-    grids = {m: default_grid(m, len(base), settings.ridge_grid_size) for m in methods if m != "ls"}
-    values = _on_devices(_gcv_values, (measurement, grids), (data, pilot)) if grids else {}
+    problems = _on_devices(_problems_stage, (manipulator, measurement, identified), (data,))
+    pilot_solvers = stack_solvers([TruncatedSVD(jnp.full(count, pilot_rank(problems)))])
+    pilot = _on_devices(_identify_stage, (settings.max_iterations,), (problems, pilot_solvers))
+    grids = {m: default_grid(m, len(identified), settings.ridge_grid_size) for m in methods if m != "ls"}
+    values = _on_devices(_gcv_values, (grids,), (problems, pilot)) if grids else {}
     # Every method's identification of every trial in one batch (method-major).
     solvers = stack_solvers(
         [stack_solvers([LeastSquares()] * count) if m == "ls" else make_solver(m, values[m]) for m in methods]
     )
-    result = _on_devices(_identify_stage, identify_args, (_tile(data, len(methods)), solvers))
+    result = _on_devices(_identify_stage, (settings.max_iterations,), (_tile(problems, len(methods)), solvers))
     nominal = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), manipulator.nominal_parameters())
     params = jax.tree_util.tree_map(lambda n, p: jnp.concatenate([n, p]), nominal, result.params)
-    statistics = _on_devices(_statistics_stage, (manipulator, targets), (params, _tile(true, len(methods) + 1)))
-    position, orientation = statistics["max_position_error_m"], statistics["max_orientation_error_rad"]
-    out = {"before": position[:count], "simulation_ok": ok}
-    for i, method in enumerate(methods):
-        block = slice((i + 1) * count, (i + 2) * count)
-        diverged = result.diverged[i * count : (i + 1) * count]
-        out[method] = jnp.where(diverged, jnp.inf, position[block])
-        out[f"{method}_orientation"] = jnp.where(diverged, jnp.inf, orientation[block])
-        out[f"{method}_converged"] = result.converged[i * count : (i + 1) * count]
-    return {name: np.asarray(value)[:trials] for name, value in out.items()}
+    statistics = jax.device_get(
+        _on_devices(_statistics_stage, (manipulator, targets), (params, _tile(true, len(methods) + 1)))
+    )
+
+    def block(tree, i):
+        return jax.tree_util.tree_map(lambda a: np.asarray(a)[i * count : i * count + trials], tree)
+
+    names = status_names(result.status)
+    iterations = np.asarray(result.iterations)
+    return MonteCarloSamples(
+        before=block(statistics, 0),
+        errors={m: block(statistics, i + 1) for i, m in enumerate(methods)},
+        status={m: names[i * count : i * count + trials] for i, m in enumerate(methods)},
+        iterations={m: iterations[i * count : i * count + trials] for i, m in enumerate(methods)},
+        parameter={
+            m: (np.full(trials, np.nan) if m == "ls" else np.asarray(values[m])[:trials]) for m in methods
+        },
+        simulation_ok=np.asarray(ok)[:trials],
+    )
 
 
-def summarise(samples: dict) -> dict:
-    """Median and 90th percentile of the maximum position error, per method (m)."""
-    summary = {}
-    for name in ("before", *(m for m in METHODS if m in samples)):
-        values = samples[name]
+class MethodSummary(NamedTuple):
+    """Distribution of the maximum position error after calibration over the trials that
+    converged (m), and how many did not (whose errors are no result). ``name``: the method, or
+    ``"before"`` for the nominal model."""
+
+    name: str
+    median_m: float
+    p90_m: float
+    converged_trials: int
+    failed_trials: int
+
+
+def summarise(samples: MonteCarloSamples) -> tuple:
+    """A :class:`MethodSummary` before calibration and for each method: medians and 90th
+    percentiles over the trials that converged, never over failed ones (nan when none did)."""
+    summary = []
+    everything = np.ones(samples.simulation_ok.shape, bool)
+    for name, errors, ok in [("before", samples.before, everything)] + [
+        (m, samples.errors[m], samples.converged(m)) for m in samples.methods
+    ]:
+        values = np.asarray(errors.max_position_error)[ok & samples.simulation_ok]
         finite = values[np.isfinite(values)]
-        summary[name] = {
-            "median_m": float(np.median(values)),
-            "p90_m": float(np.percentile(values, 90)),
-            "failed_trials": int(values.size - finite.size),
-        }
-    return summary
+        summary.append(MethodSummary(
+            name,
+            float(np.median(finite)) if finite.size else float("nan"),
+            float(np.percentile(finite, 90)) if finite.size else float("nan"),
+            int(finite.size),
+            int(values.size - finite.size + np.sum(~ok)),
+        ))
+    return tuple(summary)

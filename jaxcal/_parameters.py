@@ -1,0 +1,110 @@
+"""Geometric parameters: the pytree every model defines, and its bookkeeping.
+
+A model's parameters are an :class:`AbstractParameters` (an ``eqx.Module`` of float64 arrays
+in SI units). Algorithms that need one vector see them through :func:`flatten_parameters`,
+whose order (fields in definition order, each field's entries in C order) is the *flat
+order*; :func:`parameter_names` and :func:`parameter_units` name its entries. Where
+identification needs a vector of only some of them, that crossing happens once, in
+:class:`jaxcal.CalibrationProblem`.
+"""
+
+import dataclasses
+from typing import ClassVar
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ._errors import JaxcalInputError
+
+UNITS = ("m", "rad")
+
+
+class AbstractParameters(eqx.Module):
+    """Base of the geometric-parameter pytrees: array fields in SI units.
+
+    Subclasses set ``units`` (field name -> ``"m"`` or ``"rad"``, for every field) and
+    optionally ``component_labels`` (field name -> names of the entries along the field's last
+    axis), so that every entry of the flat parameter vector gets a readable name and a unit.
+    """
+
+    component_labels: ClassVar[dict] = {}
+    units: ClassVar[dict] = {}
+
+
+def flatten_parameters(params: AbstractParameters):
+    """``(flat, unflatten)``: the parameters as one (n_params,) vector, and the way back."""
+    return ravel_pytree(params)
+
+
+def parameter_names(params: AbstractParameters) -> list:
+    """Readable names of the entries of the flat parameter vector, in its order.
+
+    A field ``base_point`` of shape (3, 3) with labels ``("x", "y", "z")`` gives
+    ``base_point[0].x, base_point[0].y, ..., base_point[2].z``.
+    """
+    names = []
+    for field in dataclasses.fields(params):
+        shape = np.shape(getattr(params, field.name))
+        labels = type(params).component_labels.get(field.name)
+        for index in np.ndindex(shape):
+            if labels is not None:
+                leading, last = index[:-1], labels[index[-1]]
+            else:
+                leading, last = index, None
+            name = field.name + "".join(f"[{i}]" for i in leading)
+            names.append(name if last is None else f"{name}.{last}")
+    return names
+
+
+def parameter_units(params: AbstractParameters) -> list:
+    """Unit (``"m"`` or ``"rad"``) of each entry of the flat parameter vector."""
+    units = []
+    for field in dataclasses.fields(params):
+        size = int(np.size(getattr(params, field.name)))
+        units.extend([type(params).units[field.name]] * size)
+    return units
+
+
+def parameters_as_dict(params: AbstractParameters) -> dict:
+    """``{name: value}`` of the flat parameter vector, values as Python floats (SI units)."""
+    flat, _ = flatten_parameters(params)
+    return dict(zip(parameter_names(params), np.asarray(flat).tolist()))
+
+
+def parameters_from_dict(values: dict, like: AbstractParameters) -> AbstractParameters:
+    """The parameters pytree of ``like``'s type with the values ``{name: float}`` (SI units).
+
+    Every name of ``like`` must be present and nothing else; raises
+    :class:`jaxcal.JaxcalInputError` naming the first unknown or missing name.
+    """
+    names = parameter_names(like)
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise JaxcalInputError(f"unknown parameter {unknown[0]!r}")
+    missing = [n for n in names if n not in values]
+    if missing:
+        raise JaxcalInputError(f"parameter {missing[0]!r} is missing")
+    _, unflatten = flatten_parameters(like)
+    return unflatten(jnp.asarray([float(values[n]) for n in names], dtype=jnp.float64))
+
+
+def parameter_indices(params: AbstractParameters, selection) -> tuple:
+    """Flat indices (ascending tuple) of ``selection``: parameter names or flat indices."""
+    names = parameter_names(params)
+    indices = []
+    for item in selection:
+        if isinstance(item, str):
+            if item not in names:
+                raise JaxcalInputError(f"unknown parameter {item!r}")
+            indices.append(names.index(item))
+        elif isinstance(item, (int, np.integer)) and not isinstance(item, bool):
+            if not 0 <= int(item) < len(names):
+                raise JaxcalInputError(f"parameter index {int(item)} is outside [0, {len(names) - 1}]")
+            indices.append(int(item))
+        else:
+            raise JaxcalInputError(f"a parameter is named by a string or a flat index, got {item!r}")
+    if len(set(indices)) != len(indices):
+        raise JaxcalInputError("a parameter is selected twice")
+    return tuple(sorted(indices))

@@ -1,0 +1,212 @@
+"""A calibration problem: what is identified, from which data, in which coordinates.
+
+:class:`CalibrationProblem` puts together everything an identification, its parameter-choice
+rules and its uncertainty need: the manipulator, the measurement model, the data, the
+identified parameter set, and the coordinates in which the solvers work. It is the one place
+where the parameters pytree and a flat vector meet:
+
+    x = D (p_I - p_ref,I),        p = reference with p_I = p_ref,I + x / D,
+
+with ``I`` the identified flat indices, ``p_ref`` the reference parameters (the nominal ones
+by default: what regularisation pulls towards, and the value of every parameter that is not
+identified) and ``D`` (n,) the column scale: the norms of the weighted Jacobian's columns at
+the starting point. In these coordinates the Jacobian ``dr/dx`` has unit columns at the start,
+so a ridge parameter is dimensionless and the same for lengths and angles, and ``x`` is the
+regularised deviation. Every function of jaxcal that identifies takes a problem; the pytree
+crosses to ``x`` and back only through :meth:`CalibrationProblem.coordinates` and
+:meth:`CalibrationProblem.parameters`.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._config import require_float64
+from ._data import CalibrationData
+from ._errors import JaxcalInputError
+from ._identifiability import RANK_RTOL, resolve_identified
+from ._jacobian import identification_jacobian
+from ._manipulator import AbstractManipulator
+from ._measurement import Measurement
+from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
+
+
+class Linearisation(eqx.Module):
+    """The weighted problem linearised at one point ``x`` of a :class:`CalibrationProblem`.
+
+    **Fields:**
+
+    - `jacobian`: (m, n) ``dr/dx`` for the m = N * dof weighted rows (dimensionless).
+    - `residual`: (m,) weighted residual, measured minus predicted, divided by the noise std
+      and multiplied by the row weight (dimensionless).
+    - `converged`: whether forward kinematics converged at every pose.
+    - `configurations`: (N, n_configuration) the forward-kinematic solutions (a warm start for
+      the next point).
+    """
+
+    jacobian: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+    configurations: jax.Array
+
+    @property
+    def residual_norm(self):
+        return jnp.linalg.norm(self.residual)
+
+
+def _check_data(manipulator, measurement, data):
+    if data.actuators.ndim != 2 or data.actuators.shape[1] != manipulator.n_actuators:
+        raise JaxcalInputError(
+            f"data.actuators must have shape (N, {manipulator.n_actuators}) for model "
+            f"{manipulator.name!r}, got {tuple(data.actuators.shape)}"
+        )
+    if data.measured.shape != (data.actuators.shape[0], measurement.dof):
+        raise JaxcalInputError(
+            f"data.measured must have shape ({data.actuators.shape[0]}, {measurement.dof}) for "
+            f"{measurement.dof}-DOF measurement, got {tuple(data.measured.shape)}"
+        )
+    if data.row_weights.shape != (data.actuators.shape[0],):
+        raise JaxcalInputError(
+            f"data.row_weights must have shape ({data.actuators.shape[0]},), got {tuple(data.row_weights.shape)}"
+        )
+
+
+def _weighted_rows(manipulator, measurement, data, params, identified, configurations):
+    jac = identification_jacobian(manipulator, params, data.actuators, measurement, identified, configurations)
+    weights = measurement.weights[None, :] * data.row_weights[:, None]
+    residual = ((data.measured - jac.prediction) * weights).reshape(-1)
+    jacobian = (jac.jacobian * weights[:, :, None]).reshape(residual.shape[0], -1)
+    return jacobian, residual, jnp.all(jac.converged), jac.configuration
+
+
+class CalibrationProblem(eqx.Module):
+    """An identification problem (see the module docstring).
+
+    **Arguments:**
+
+    - `manipulator`, `measurement`: the model and what was measured.
+    - `data`: a :class:`jaxcal.CalibrationData` with ``measurement.dof`` measured columns.
+    - `identified`: ``"complete"`` (the 6-DOF base set of the complete model, as in the
+      reference study; the default), ``"measured"`` (the base set of this measurement), or a
+      sequence of parameter names or flat indices.
+    - `start`: where the iteration starts (parameters pytree); the reference by default.
+    - `reference`: what regularisation pulls towards and the value of every parameter not
+      identified; ``start`` by default, or the nominal parameters when neither is given.
+      ``start`` may differ from it only in identified parameters.
+
+    The manipulator and the measurement are static (hashable design values), so a problem
+    passes through ``jax.jit`` and ``jax.vmap`` as its arrays alone.
+
+    Building a problem evaluates the Jacobian once, at the start (for the column scale); that
+    linearisation is kept (``initial``) and is the first step of every identification of the
+    problem, so a sweep over solvers computes it once for the whole grid.
+
+    **Fields:** `manipulator`, `measurement`, `data`, `identified` (ascending tuple of flat
+    indices), `reference`, `start` ((n,) coordinates), `column_scale` ((n,) D),
+    `initial` (the :class:`Linearisation` at the start).
+    """
+
+    manipulator: AbstractManipulator = eqx.field(static=True)
+    measurement: Measurement = eqx.field(static=True)
+    data: CalibrationData
+    identified: tuple = eqx.field(static=True)
+    reference: AbstractParameters
+    start: jax.Array
+    column_scale: jax.Array
+    initial: Linearisation
+
+    def __init__(
+        self,
+        manipulator: AbstractManipulator,
+        measurement: Measurement,
+        data: CalibrationData,
+        identified="complete",
+        start: AbstractParameters = None,
+        reference: AbstractParameters = None,
+    ):
+        require_float64()
+        if not isinstance(manipulator, AbstractManipulator):
+            raise JaxcalInputError(f"manipulator must be an AbstractManipulator, got {type(manipulator).__name__}")
+        if not isinstance(measurement, Measurement):
+            raise JaxcalInputError(f"measurement must be a jaxcal.Measurement, got {type(measurement).__name__}")
+        if not isinstance(data, CalibrationData):
+            raise JaxcalInputError(f"data must be a jaxcal.CalibrationData, got {type(data).__name__}")
+        _check_data(manipulator, measurement, data)
+        self.identified = resolve_identified(manipulator, measurement, identified)
+        if reference is None:
+            reference = start if start is not None else manipulator.nominal_parameters()
+        if start is None:
+            start = reference
+        reference_flat, _ = flatten_parameters(reference)
+        start_flat, _ = flatten_parameters(start)
+        index = np.asarray(self.identified)
+        outside = np.ones(reference_flat.shape[0], bool)
+        outside[index] = False
+        if not isinstance(start_flat, jax.core.Tracer) and not isinstance(reference_flat, jax.core.Tracer):
+            moved = np.flatnonzero(outside & (np.asarray(start_flat) != np.asarray(reference_flat)))
+            if moved.size:
+                name = parameter_names(reference)[int(moved[0])]
+                raise JaxcalInputError(
+                    f"start differs from the reference in {name!r}, which is not identified"
+                )
+        self.manipulator, self.measurement, self.data, self.reference = manipulator, measurement, data, reference
+        jacobian, residual, ok, configurations = _weighted_rows(
+            manipulator, measurement, data, start, self.identified, None
+        )
+        norms = jnp.linalg.norm(jacobian, axis=0)
+        # A column with no effect at the start keeps the largest norm as its scale, so that it
+        # stays at rounding level instead of being blown up to a unit column of noise.
+        largest = jnp.max(norms)
+        self.column_scale = jnp.where(norms > RANK_RTOL * largest, norms, largest)
+        self.start = self.column_scale * (start_flat[index] - reference_flat[index])
+        self.initial = Linearisation(jacobian / self.column_scale, residual, ok, configurations)
+
+    # The crossing between the parameters pytree and the identified coordinates.
+
+    def parameters(self, x) -> AbstractParameters:
+        """The parameters pytree at the coordinates ``x`` (n,)."""
+        flat, unflatten = flatten_parameters(self.reference)
+        return unflatten(flat.at[jnp.asarray(self.identified)].add(x / self.column_scale))
+
+    def coordinates(self, params: AbstractParameters):
+        """The coordinates ``x`` (n,) of a parameters pytree (its identified entries)."""
+        flat, _ = flatten_parameters(params)
+        reference, _ = flatten_parameters(self.reference)
+        index = jnp.asarray(self.identified)
+        return self.column_scale * (flat[index] - reference[index])
+
+    def linearise(self, x, configurations=None) -> Linearisation:
+        """The weighted problem linearised at ``x``, forward kinematics warm-started from
+        ``configurations`` (N, n_configuration) (the home configuration by default)."""
+        jacobian, residual, ok, solved = _weighted_rows(
+            self.manipulator, self.measurement, self.data, self.parameters(x), self.identified, configurations
+        )
+        return Linearisation(jacobian / self.column_scale, residual, ok, solved)
+
+    # Bookkeeping.
+
+    @property
+    def n_identified(self) -> int:
+        return len(self.identified)
+
+    @property
+    def identified_names(self) -> list:
+        names = parameter_names(self.reference)
+        return [names[i] for i in self.identified]
+
+    @property
+    def identified_units(self) -> list:
+        units = parameter_units(self.reference)
+        return [units[i] for i in self.identified]
+
+    @property
+    def n_rows(self):
+        """Measured rows of nonzero weight: ``dof`` per pose of positive weight."""
+        return self.measurement.dof * jnp.sum(self.data.row_weights > 0, axis=-1)
+
+    def with_data(self, data: CalibrationData) -> "CalibrationProblem":
+        """The same problem (identified set, reference, start) on other data."""
+        return CalibrationProblem(
+            self.manipulator, self.measurement, data, self.identified, self.parameters(self.start), self.reference
+        )

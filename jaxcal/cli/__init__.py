@@ -1,0 +1,147 @@
+"""The ``jaxcal`` command line: it parses, calls the public API and prints, nothing more.
+
+All quantities in SI units (m, rad); ``--json`` prints JSON. Exit status (one contract, kept
+in :func:`main`): 0 success; 1 a computation that failed (forward kinematics did not
+converge, an identification did not converge, targets that cannot be reached); 2 bad input
+(arguments, files, paths); 130 interrupted (Ctrl-C); 70 an internal error (a bug: the
+traceback is shown, with a line asking to report it).
+"""
+
+import argparse
+import os
+import sys
+
+from .._errors import IdentificationError, JaxcalInputError
+from . import _calibration_commands, _model_commands, _study_commands
+from ._common import ComputationFailed
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 70, 130
+
+_EPILOG = "Units: lengths in m, angles in rad; orientation angles (alpha, beta, gamma) are the " \
+    "intrinsic x-y'-z'' sequence, R = Rx(alpha) Ry(beta) Rz(gamma)."
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .._identifiability import IDENTIFIED_SETS
+    from .._io import MEASUREMENT_FORMAT
+    from .._methods import DEFAULT_MAX_ITERATIONS, DEFAULT_METHOD, DEFAULT_RULE, METHODS, RULES
+    from ..models import MODELS
+
+    parser = argparse.ArgumentParser(
+        prog="jaxcal", description="Kinematic calibration of parallel manipulators (JAX).", epilog=_EPILOG
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name, help_text, description=None, raw=False):
+        p = sub.add_parser(
+            name, help=help_text, description=description or help_text, epilog=_EPILOG,
+            formatter_class=argparse.RawDescriptionHelpFormatter if raw else argparse.HelpFormatter,
+        )
+        p.add_argument("--json", action="store_true", help="print JSON on stdout")
+        return p
+
+    def model_option(p):
+        p.add_argument("--model", required=True, help=f"one of: {', '.join(sorted(MODELS))}")
+
+    command("models", "list the available manipulator models")
+    p = command("params", "print the nominal geometric parameters (m, rad)")
+    model_option(p)
+    p = command("fk", "forward kinematics: actuator inputs (m) to the full 6-DOF pose")
+    model_option(p)
+    p.add_argument("--q", required=True, help="actuator inputs in m, comma separated")
+    p = command("identifiability", "numerical rank and base parameter set of the complete model")
+    model_option(p)
+    p.add_argument("--dof", type=int, choices=(6, 5, 3), default=6, help="measured DOF (6)")
+    p.add_argument("--poses", type=int, default=50, help="number of random poses (50)")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed for the poses (0)")
+    p.add_argument("--rtol", type=float, default=1e-8, help="relative singular-value tolerance (1e-8)")
+    p = command("simulate", "simulate measurements of a real machine (nominal + random errors)")
+    model_option(p)
+    p.add_argument("--dof", type=int, choices=(6, 5, 3), default=6, help="measured DOF (6)")
+    p.add_argument("--poses", type=int, default=50, help="number of poses (50)")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed (0)")
+    p.add_argument("--out", required=True, help="measurement CSV to write")
+    p.add_argument("--truth", required=True, help="JSON file for the true parameters")
+    p.add_argument("--length-error", type=float, default=1e-4, help="std of length errors, m (1e-4)")
+    p.add_argument("--angle-error", type=float, default=1e-3, help="std of angle errors, rad (1e-3)")
+    p.add_argument("--position-std", type=float, help="measurement noise std, m (5e-6)")
+    p.add_argument("--orientation-std", type=float, help="measurement noise std, rad (2e-5)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+
+    p = command(
+        "calibrate", "identify the geometric parameters from a measurement CSV",
+        "Identify the geometric parameters from a measurement CSV.\n\n" + MEASUREMENT_FORMAT, raw=True,
+    )
+    p.add_argument("measurements", help="measurement CSV")
+    model_option(p)
+    p.add_argument("--method", choices=tuple(METHODS), default=DEFAULT_METHOD, help=f"({DEFAULT_METHOD})")
+    p.add_argument("--param", default="auto", help="'auto' or the ridge mu / TSVD rank k (auto)")
+    p.add_argument("--rule", choices=RULES, default=DEFAULT_RULE, help=f"how --param auto chooses ({DEFAULT_RULE})")
+    p.add_argument("--base", choices=IDENTIFIED_SETS, default="complete",
+                   help="identify the 6-DOF base set of the complete model, or the base set of "
+                   "the measurement used (complete)")
+    p.add_argument("--max-iterations", type=int, default=DEFAULT_MAX_ITERATIONS, help=f"({DEFAULT_MAX_ITERATIONS})")
+    p.add_argument("--position-std", type=float, help="noise std for weighting, m (file or 5e-6)")
+    p.add_argument("--orientation-std", type=float, help="noise std, rad (file or 2e-5)")
+    p.add_argument("--out", required=True, help="result JSON to write")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+
+    p = command("evaluate", "output errors before and after calibration over the output range")
+    model_option(p)
+    p.add_argument("--params", required=True, help="result.json of jaxcal calibrate")
+    p.add_argument("--truth", required=True, help="truth.json of jaxcal simulate")
+    p.add_argument("--points-per-axis", type=int, default=7, help="target grid size per axis (7)")
+    p = command("compensate", "actuator commands that bring the calibrated machine to targets")
+    model_option(p)
+    p.add_argument("--params", required=True, help="result.json of jaxcal calibrate")
+    p.add_argument("--targets", required=True, help="CSV of target task coordinates, e.g. z[mm],alpha[deg],beta[deg]")
+    p.add_argument("--out", required=True, help="commands CSV to write")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+
+    p = command("reproduce", "reproduce the reference study: tables, figures and report.md")
+    p.add_argument("--out", default="reproduction", help="output directory (reproduction)")
+    p.add_argument("--quick", action="store_true", help="a small run (tests, a first look)")
+    p.add_argument("--trials", type=int, default=0, help="Monte Carlo trials (0: none)")
+    return parser
+
+
+_COMMANDS = {
+    "models": _model_commands.models,
+    "params": _model_commands.params,
+    "fk": _model_commands.fk,
+    "identifiability": _model_commands.identifiability,
+    "simulate": _calibration_commands.simulate,
+    "calibrate": _calibration_commands.calibrate,
+    "evaluate": _calibration_commands.evaluate,
+    "compensate": _calibration_commands.compensate,
+    "reproduce": _study_commands.reproduce,
+}
+
+
+def _configure_process() -> None:
+    """The process-wide settings of a ``jaxcal`` run (see :func:`jaxcal.configure`); the
+    persistent compilation cache in ``JAXCAL_CACHE_DIR`` when that is set."""
+    import jaxcal
+
+    jaxcal.configure(compilation_cache=os.environ.get("JAXCAL_CACHE_DIR") or None)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        _configure_process()
+        _COMMANDS[args.command](args)
+    except JaxcalInputError as error:
+        print(f"jaxcal {args.command}: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (ComputationFailed, IdentificationError) as error:
+        print(f"jaxcal {args.command}: failed: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print(f"jaxcal {args.command}: interrupted; nothing was written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

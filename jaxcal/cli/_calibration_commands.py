@@ -1,0 +1,146 @@
+"""``jaxcal simulate``, ``calibrate``, ``evaluate`` and ``compensate``: the calibration workflow."""
+
+import os
+
+from .._errors import JaxcalInputError
+from ._common import ComputationFailed, emit, model
+
+
+def simulate(args) -> None:
+    import jax
+
+    import jaxcal
+    from .._io import check_output_path
+
+    manipulator = model(args)
+    if args.poses < 1:
+        raise JaxcalInputError(f"--poses must be a positive integer, got {args.poses}")
+    for option in ("length_error", "angle_error", "position_std", "orientation_std"):
+        value = getattr(args, option)
+        if value is not None and not value >= 0:
+            raise JaxcalInputError(f"--{option.replace('_', '-')} must be >= 0")
+    if os.path.abspath(args.out) == os.path.abspath(args.truth):
+        raise JaxcalInputError("--out and --truth name the same file")
+    for path in (args.out, args.truth):
+        check_output_path(path, args.force)
+    measurement = jaxcal.Measurement(
+        dof=args.dof,
+        position_std=5e-6 if args.position_std is None else args.position_std,
+        orientation_std=2e-5 if args.orientation_std is None else args.orientation_std,
+        tool_point=manipulator.measurement_point,
+    )
+    error_key, data_key = jax.random.split(jax.random.PRNGKey(args.seed))
+    true = jaxcal.perturb_parameters(manipulator.nominal_parameters(), error_key, args.length_error, args.angle_error)
+    data, ok = jaxcal.simulate_measurements(manipulator, true, measurement, data_key, args.poses)
+    if not bool(ok):
+        raise ComputationFailed("the simulated machine failed to reach some sampled pose")
+    settings = {
+        "seed": args.seed,
+        "poses": args.poses,
+        "dof": args.dof,
+        "length_error_m": args.length_error,
+        "angle_error_rad": args.angle_error,
+    }
+    jaxcal.write_measurements(args.out, manipulator, measurement, data, settings, args.force)
+    jaxcal.write_parameters(args.truth, manipulator, true, args.force, simulation=settings)
+    emit(
+        args,
+        {"measurements": args.out, "truth": args.truth, **settings, "model": manipulator.name},
+        f"wrote {args.poses} simulated {args.dof}-DOF measurements of {manipulator.name} to "
+        f"{args.out} and the true parameters to {args.truth}",
+    )
+
+
+def calibrate(args) -> None:
+    import jaxcal
+    from .._io import check_output_path, parse_floats, result_payload, write_json
+
+    manipulator = model(args)
+    check_output_path(args.out, args.force)
+    file = jaxcal.read_measurements(args.measurements, manipulator)
+    measurement = file.measurement(manipulator, args.position_std, args.orientation_std)
+    identified = jaxcal.resolve_identified(manipulator, measurement, args.base)
+    if file.data.measured.size < len(identified):
+        raise JaxcalInputError(
+            f"{args.measurements}: {file.data.n_poses} poses x {file.dof} components = "
+            f"{file.data.measured.size} measurements, fewer than the {len(identified)} parameters to identify"
+        )
+    if args.method == "ls" and args.param != "auto":
+        raise JaxcalInputError("--param does not apply to --method ls")
+    parameter = args.param if args.param == "auto" else parse_floats(args.param, "--param")[0]
+    problem = jaxcal.CalibrationProblem(manipulator, measurement, file.data, identified)
+    result = jaxcal.calibrate(problem, args.method, parameter, args.rule, max_iterations=args.max_iterations)
+    uncertainty = jaxcal.parameter_uncertainty(problem, result.identification)
+    payload = result_payload(problem, result, uncertainty, measurements=args.measurements, base=args.base)
+    write_json(args.out, payload, args.force)
+    diagnostics = payload["diagnostics"]
+    summary = (
+        f"{args.method} on {file.data.n_poses} poses ({file.dof}-DOF): {diagnostics['status']} after "
+        f"{diagnostics['iterations']} iterations; weighted residual {diagnostics['residual_norm_before']:.4g} -> "
+        f"{diagnostics['residual_norm_after']:.4g}"
+        + (f"; {jaxcal.METHODS[args.method].parameter} = {result.parameter} ({result.rule or 'given'})"
+           if args.method != "ls" else "")
+        + f"; wrote {args.out}"
+    )
+    emit(args, payload, summary)
+    if not diagnostics["converged"]:
+        raise ComputationFailed(
+            f"identification {diagnostics['status']} (condition number at the start "
+            f"{diagnostics['condition_number_at_start']:.3g}); "
+            f"{args.out} holds the diagnostics and no identified parameters"
+        )
+
+
+def evaluate(args) -> None:
+    import jaxcal
+
+    manipulator = model(args)
+    if args.points_per_axis < 2:
+        raise JaxcalInputError("--points-per-axis must be at least 2")
+    identified = jaxcal.read_parameters(args.params, manipulator)
+    true = jaxcal.read_parameters(args.truth, manipulator)
+    targets = jaxcal.task_grid(manipulator, args.points_per_axis)
+    before = jaxcal.output_errors(manipulator, manipulator.nominal_parameters(), true, targets).statistics()
+    after = jaxcal.output_errors(manipulator, identified, true, targets).statistics()
+    payload = {
+        "model": manipulator.name,
+        "targets": int(targets.shape[0]),
+        "measurement_point_m": list(manipulator.measurement_point),
+        "before": before.as_dict(),
+        "after": after.as_dict(),
+    }
+    lines = [f"output errors of {manipulator.name} over {targets.shape[0]} targets of the output range:"]
+    for label, errors in (("before", before), ("after", after)):
+        lines.append(
+            f"  {label:<6} position max {float(errors.max_position_error) * 1e6:9.3f} um, mean "
+            f"{float(errors.mean_position_error) * 1e6:9.3f} um; orientation max "
+            f"{float(errors.max_orientation_error) * 1e6:9.3f} urad, mean "
+            f"{float(errors.mean_orientation_error) * 1e6:9.3f} urad"
+        )
+    emit(args, payload, "\n".join(lines))
+
+
+def compensate(args) -> None:
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxcal
+    from .._io import check_output_path, commands_csv, write_atomic
+
+    manipulator = model(args)
+    check_output_path(args.out, args.force)
+    params = jaxcal.read_parameters(args.params, manipulator)
+    targets = jaxcal.read_targets(args.targets, manipulator)
+    ik = jaxcal.inverse_kinematics(manipulator, params, jnp.asarray(targets))
+    reachable = np.asarray(ik.converged & ik.within_stroke)
+    in_range = np.asarray(jaxcal.within_output_range(manipulator, jnp.asarray(targets)))
+    text = commands_csv(manipulator, targets, ik, in_range, {"parameters": args.params, "targets": args.targets})
+    write_atomic(args.out, text, args.force)
+    payload = {
+        "model": manipulator.name,
+        "targets": int(targets.shape[0]),
+        "in_workspace": int(reachable.sum()),
+        "outside_workspace_rows": [int(i) + 1 for i in np.flatnonzero(~reachable)],
+        "out": args.out,
+    }
+    emit(args, payload, f"{int(reachable.sum())} of {targets.shape[0]} targets in the workspace; wrote {args.out}")

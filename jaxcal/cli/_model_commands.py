@@ -1,0 +1,122 @@
+"""``jaxcal models``, ``params``, ``fk`` and ``identifiability``: what a model is."""
+
+
+from .._errors import JaxcalError, JaxcalInputError
+from ._common import ComputationFailed, emit, model
+
+
+def models(args) -> None:
+    from ..models import MODELS
+
+    payload = {
+        "models": [
+            {
+                "name": name,
+                "description": cls.description,
+                "actuators": list(cls.actuator_names),
+                "task_coordinates": [("x", "y", "z", "alpha", "beta", "gamma")[i] for i in cls.task_components],
+            }
+            for name, cls in sorted(MODELS.items())
+        ]
+    }
+    text = "\n".join(f"{m['name']:<12} {m['description']}" for m in payload["models"])
+    emit(args, payload, text)
+
+
+def params(args) -> None:
+    import jaxcal
+
+    manipulator = model(args)
+    params = manipulator.nominal_parameters()
+    names = jaxcal.parameter_names(params)
+    units = jaxcal.parameter_units(params)
+    values = jaxcal.parameters_as_dict(params)
+    payload = {
+        "model": manipulator.name,
+        "n_params": len(names),
+        "parameters": [{"name": n, "value": values[n], "unit": u} for n, u in zip(names, units)],
+        "stroke_m": [list(s) for s in manipulator.stroke],
+        "output_range": {
+            name: {"lower": lo, "upper": hi, "unit": unit}
+            for name, unit, (lo, hi) in zip(manipulator.task_names, manipulator.task_units, manipulator.output_range)
+        },
+    }
+    lines = [f"nominal parameters of {manipulator.name} ({len(names)}):"]
+    lines += [f"  {n:<36} {values[n]: .9f} {u}" for n, u in zip(names, units)]
+    emit(args, payload, "\n".join(lines))
+
+
+def fk(args) -> None:
+    import jax.numpy as jnp
+
+    import jaxcal
+    from .._io import parse_floats
+
+    manipulator = model(args)
+    q = parse_floats(args.q, "--q")
+    if len(q) != manipulator.n_actuators:
+        raise JaxcalInputError(
+            f"--q: model {manipulator.name!r} has {manipulator.n_actuators} actuators "
+            f"{manipulator.actuator_names}, got {len(q)} values"
+        )
+    for name, value, (lower, upper) in zip(manipulator.actuator_names, q, manipulator.stroke):
+        if not lower <= value <= upper:
+            raise JaxcalInputError(f"--q: actuator {name} = {value} m is outside its stroke [{lower}, {upper}] m")
+    fk = jaxcal.forward_kinematics(manipulator, manipulator.nominal_parameters(), jnp.asarray(q))
+    if not bool(fk.converged):
+        raise ComputationFailed(
+            f"forward kinematics did not converge for --q {args.q} (model {manipulator.name}; "
+            f"loop-closure residual {float(fk.residual_norm):.3e} m)"
+        )
+    pose = [float(v) for v in fk.pose]
+    payload = {
+        "model": manipulator.name,
+        "actuators_m": q,
+        "pose": dict(zip(jaxcal.POSE_COMPONENT_NAMES, pose)),
+        "units": dict(zip(jaxcal.POSE_COMPONENT_NAMES, jaxcal.POSE_COMPONENT_UNITS)),
+        "orientation_convention": "R = Rx(alpha) Ry(beta) Rz(gamma)",
+        "converged": True,
+        "residual_norm_m": float(fk.residual_norm),
+    }
+    lines = [f"pose of {manipulator.name} at q = {q} m (converged):"]
+    lines += [f"  {n:<6} {v: .12f} {u}" for n, v, u in zip(jaxcal.POSE_COMPONENT_NAMES, pose, jaxcal.POSE_COMPONENT_UNITS)]
+    emit(args, payload, "\n".join(lines))
+
+
+def identifiability(args) -> None:
+    import jaxcal
+
+    manipulator = model(args)
+    if args.poses < 1:
+        raise JaxcalInputError(f"--poses must be a positive integer, got {args.poses}")
+    measurement = jaxcal.Measurement(dof=args.dof, tool_point=manipulator.measurement_point)
+    try:
+        report = jaxcal.model_identifiability(manipulator, measurement, args.poses, args.seed, args.rtol)
+    except JaxcalInputError:
+        raise
+    except JaxcalError as error:
+        raise ComputationFailed(str(error)) from None
+    payload = {
+        "model": manipulator.name,
+        "dof": args.dof,
+        "measured_components": list(measurement.component_names),
+        "measurement_point_m": list(measurement.tool_point),
+        "poses": args.poses,
+        "seed": args.seed,
+        **report.as_dict(),
+    }
+    lines = [
+        f"{manipulator.name}, {args.dof}-DOF measurement ({', '.join(measurement.component_names)}),"
+        f" {args.poses} poses, seed {args.seed}:",
+        f"  rank {report.rank} of {report.n_params} parameters"
+        f" (singular values below {args.rtol:g} x the largest count as zero)",
+        f"  condition number of the identifiable set: {report.condition_number:.4g}",
+        "  unidentifiable:",
+    ]
+    for item in report.unidentifiable:
+        if item.absorbed_by:
+            terms = " ".join(f"{c:+.6g} {n}" for n, c in item.absorbed_by.items())
+            lines.append(f"    {item.name:<34} absorbed by {terms}")
+        else:
+            lines.append(f"    {item.name:<34} no effect on the measurements")
+    emit(args, payload, "\n".join(lines))

@@ -1,0 +1,113 @@
+"""get_model for models written outside jaxcal: path/to/robot.py:ClassName and
+package.module:ClassName, and a one-line JaxcalInputError for every way that can go wrong."""
+
+import json
+import os
+import sys
+import textwrap
+
+import pytest
+
+import jaxcal
+from jaxcal.cli import main
+from jaxcal.models import Hexapod
+
+# A small model of its own: the 3-PRS with a shorter link, under another name. Its helper
+# module sits beside it and is imported from there.
+ROBOT = """
+from __future__ import annotations  # string annotations: the module must be registered to load
+
+from typing import ClassVar
+
+import jaxcal
+from robot_helper import LINK
+
+class ShortLinks(jaxcal.ThreePRS):
+    name: ClassVar[str] = "short-links"
+    link_length: float = LINK
+
+class NotAManipulator:
+    pass
+
+class NeedsArguments(jaxcal.ThreePRS):
+    name: ClassVar[str] = "needs-arguments"
+    def __init__(self, size):
+        raise RuntimeError("unreachable")
+
+class FailingConstructor(jaxcal.ThreePRS):
+    name: ClassVar[str] = "failing"
+    def __check_init__(self):
+        raise ValueError("link too short\\nsecond line")
+"""
+
+
+@pytest.fixture
+def robot_file(tmp_path):
+    (tmp_path / "robot_helper.py").write_text("LINK = 0.38\n")
+    path = tmp_path / "robot.py"
+    path.write_text(textwrap.dedent(ROBOT))
+    return path
+
+
+def test_a_model_from_a_file_anywhere(robot_file):
+    path_before = list(sys.path)
+    robot = jaxcal.get_model(f"{robot_file}:ShortLinks")
+    assert sys.path == path_before  # its folder was on sys.path only while it ran
+    assert isinstance(robot, jaxcal.AbstractManipulator) and robot.name == "short-links"
+    assert robot.link_length == 0.38
+    # The same file gives the same class again (one compiled program for both), an edited
+    # file its new version.
+    assert jaxcal.get_model(f"{robot_file}:ShortLinks") == robot
+    robot_file.write_text(textwrap.dedent(ROBOT).replace('"short-links"', '"shorter-links"') + "\n")
+    assert jaxcal.get_model(f"{robot_file}:ShortLinks").name == "shorter-links"
+
+
+def test_a_relative_path_and_a_module(robot_file, monkeypatch):
+    monkeypatch.chdir(robot_file.parent)
+    assert jaxcal.get_model("robot.py:ShortLinks").name == "short-links"
+    assert isinstance(jaxcal.get_model("jaxcal.models._hexapod:Hexapod"), Hexapod)
+
+
+def test_a_model_from_a_file_works_on_the_command_line(robot_file, capsys):
+    assert main(["params", "--model", f"{robot_file}:ShortLinks", "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["model"] == "short-links"
+    assert {p["name"]: p["value"] for p in payload["parameters"]}["link_length[2]"] == 0.38
+
+
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ("{dir}/missing.py:ShortLinks", "model file '{dir}/missing.py' not found"),
+        ("{dir}:ShortLinks", "model file '{dir}' is a folder, not a Python file"),
+        ("{dir}/broken.py:X", "model file '{dir}/broken.py' failed to run: SyntaxError"),
+        ("{dir}/robot.py:Missing", "{dir}/robot.py has no class 'Missing' (manipulators there: "),
+        (
+            "{dir}/robot.py:NotAManipulator",
+            "NotAManipulator is not a subclass of jaxcal.AbstractManipulator",
+        ),
+        ("{dir}/robot.py:NeedsArguments", "NeedsArguments() failed: TypeError"),
+        (
+            "{dir}/robot.py:FailingConstructor",
+            "FailingConstructor() failed: ValueError: link too short",
+        ),
+        ("{dir}/robot.py:", "expected path/to/robot.py:ClassName or package.module:ClassName"),
+        ("no_such_package.robots:Robot", "module 'no_such_package.robots' cannot be imported"),
+        ("jaxcal.models._hexapod:HexapodParameters", "HexapodParameters is not a subclass"),
+        ("hexapods", "unknown model 'hexapods'; known models: 3prs, hexapod, ru-pus-prs"),
+    ],
+)
+def test_every_problem_is_a_one_line_input_error(robot_file, spec, message):
+    directory = str(robot_file.parent)
+    (robot_file.parent / "broken.py").write_text("class (:\n")
+    with pytest.raises(jaxcal.JaxcalInputError) as error:
+        jaxcal.get_model(spec.format(dir=directory))
+    text = str(error.value)
+    assert message.format(dir=directory) in text
+    assert "\n" not in text
+
+
+def test_the_command_line_reports_a_bad_model_path_with_exit_status_2(tmp_path, capsys):
+    code = main(["params", "--model", f"{tmp_path}{os.sep}nothing.py:Robot"])
+    _, err = capsys.readouterr()
+    assert code == 2 and "not found" in err and "Traceback" not in err
