@@ -8,7 +8,7 @@ lists every public name.
 
 from . import models
 from ._batch import concatenate_problems, identify_batch, problem_batch, repeat_problem, stack_problems, sweep
-from ._calibration import CalibrationResult, calibrate
+from ._calibration import CalibrationResult, calibrate, unseen_directions
 from ._config import configure, enable_compilation_cache
 from ._data import CalibrationData
 from ._errors import IdentificationError, JaxcalError, JaxcalInputError
@@ -18,9 +18,11 @@ from ._identifiability import (
     EliminatedParameter,
     IdentifiabilityReport,
     base_parameter_indices,
+    generic_base_indices,
     identifiability,
     model_identifiability,
     resolve_identified,
+    resolve_second_stage,
 )
 from ._identification import RESULTS, STATUS_NAMES, IdentificationResult, identify, status_names
 from ._io import (
@@ -62,6 +64,7 @@ from ._parameters import (
 from ._problem import CalibrationProblem, Linearisation
 from ._rotation import angles_from_rotation, rotation_from_angles
 from ._simulation import ANGLE_ERROR, LENGTH_ERROR, perturb_parameters, simulate_measurements
+from ._stages import Staged, refined_problem, second_stage, second_stage_batch
 from ._solvers import AbstractSolver, LeastSquares, LinearStep, Ridge, StackedSolver, TruncatedSVD, stack_solvers
 from ._uncertainty import Correlation, ParameterUncertainty, parameter_uncertainty
 from .models import MODELS, Hexapod, SolarTracker, ThreePRS, get_model
@@ -110,6 +113,7 @@ __all__ = [
     "STATUS_NAMES",
     "SolarTracker",
     "StackedSolver",
+    "Staged",
     "ThreePRS",
     "TruncatedSVD",
     "WorkspaceReport",
@@ -124,6 +128,7 @@ __all__ = [
     "enable_compilation_cache",
     "flatten_parameters",
     "forward_kinematics",
+    "generic_base_indices",
     "get_model",
     "identifiability",
     "identification_jacobian",
@@ -146,17 +151,22 @@ __all__ = [
     "read_measurements",
     "read_parameters",
     "read_targets",
+    "refined_problem",
     "repeat_problem",
     "resolve_identified",
+    "resolve_second_stage",
     "rotation_from_angles",
     "rule_curves",
     "sample_tasks",
+    "second_stage",
+    "second_stage_batch",
     "simulate_measurements",
     "stack_problems",
     "stack_solvers",
     "status_names",
     "sweep",
     "task_grid",
+    "unseen_directions",
     "within_output_range",
     "within_stroke",
     "write_atomic",

@@ -78,19 +78,24 @@ def _batch_size(problems: CalibrationProblem) -> int:
 
 
 @eqx.filter_jit
-def _problem_batch(manipulator, measurement, data, identified, start, reference):
+def _problem_batch(manipulator, measurement, data, identified, second_stage, start, reference):
     return eqx.filter_vmap(
-        lambda d: CalibrationProblem(manipulator, measurement, d, identified, start, reference)
+        lambda d: CalibrationProblem(manipulator, measurement, d, identified, start, reference, second_stage)
     )(data)
 
 
-def problem_batch(manipulator, measurement, data: CalibrationData, identified, start=None, reference=None):
+def problem_batch(
+    manipulator, measurement, data: CalibrationData, identified="complete", start=None, reference=None,
+    second_stage="auto",
+):
     """A batch of problems, one per data set of ``data`` (leading axis B on every field), in one
-    compiled call. ``identified`` must be a tuple of flat indices (resolve names or
-    ``"complete"`` first with :func:`jaxcal.resolve_identified`)."""
-    if not (isinstance(identified, tuple) and all(isinstance(i, int) for i in identified)):
-        raise JaxcalInputError("problem_batch needs the identified set as a tuple of flat indices")
-    return _problem_batch(manipulator, measurement, data, identified, start, reference)
+    compiled call; the arguments as in :class:`jaxcal.CalibrationProblem`."""
+    from ._identifiability import resolve_identified, resolve_second_stage
+
+    if isinstance(second_stage, str) and second_stage == "auto":
+        second_stage = resolve_second_stage(manipulator, measurement, identified)
+    identified = resolve_identified(manipulator, measurement, identified)
+    return _problem_batch(manipulator, measurement, data, identified, tuple(second_stage), start, reference)
 
 
 def stack_problems(problems) -> CalibrationProblem:

@@ -1,7 +1,11 @@
-"""Calibration as a user runs it: choose the method's parameter, then identify.
+"""Calibration as a user runs it: the stages, the method's parameter, the identification, and
+what the user should be warned of.
 
-:func:`calibrate` takes a :class:`jaxcal.CalibrationProblem`, picks ``mu`` or ``k`` by a rule
-(:func:`jaxcal.choose_parameter`) unless given, and runs the identification.
+:func:`calibrate` takes a :class:`jaxcal.CalibrationProblem`, runs its first stage where it
+has one (:func:`jaxcal.second_stage`), picks ``mu`` or ``k`` by a rule
+(:func:`jaxcal.choose_parameter`) unless given, runs the identification, and lists warnings:
+directions the measurement cannot see from the start (and what the method does with them), a
+truncation between nearly equal singular values, a first stage that did not converge.
 """
 
 import math
@@ -10,29 +14,42 @@ import equinox as eqx
 import numpy as np
 
 from ._errors import JaxcalInputError
-from ._identification import IdentificationResult, identify, raise_if_failed
+from ._identifiability import identifiability
+from ._identification import IdentificationResult, identify, raise_if_failed, status_names
 from ._methods import DEFAULT_METHOD, DEFAULT_RULE, METHODS, check_method, check_rule, make_solver
-from ._parameter_choice import ParameterChoice, choose_parameter
+from ._parameter_choice import CLEAR_GAP, ParameterChoice, choose_parameter, pilot
 from ._problem import CalibrationProblem
+from ._stages import second_stage
 
 
 class CalibrationResult(eqx.Module):
-    """Result of :func:`calibrate`: the identification and how its parameter was chosen.
+    """Result of :func:`calibrate`.
 
     **Fields:**
 
-    - `identification`: the :class:`jaxcal.IdentificationResult`.
+    - `identification`: the :class:`jaxcal.IdentificationResult` (of the second stage where
+      there is one).
+    - `problem`: the :class:`jaxcal.CalibrationProblem` it solved (the second stage's problem
+      where there is one): the one to pass to :func:`jaxcal.parameter_uncertainty`.
     - `method`: ``"ls"``, ``"re"`` or ``"tsvd"``.
     - `parameter`: the ridge parameter (float) or truncation rank (int) used; None for LS.
     - `rule`: the rule that chose it; None when it was given, and for LS.
     - `choice`: the :class:`jaxcal.ParameterChoice` behind it (None when given, and for LS).
+    - `pilot`: the pilot identification (TSVD at the numerical rank at the start) of RE and
+      TSVD, whose estimate the bias of the regularised one is measured against; None for LS.
+    - `first_stage`: the first stage's :class:`jaxcal.IdentificationResult`, or None.
+    - `warnings`: what the user should know (tuple of one-line str; see the module docstring).
     """
 
     identification: IdentificationResult
+    problem: CalibrationProblem
     method: str = eqx.field(static=True)
     parameter: object = eqx.field(static=True)
     rule: object = eqx.field(static=True)
     choice: ParameterChoice = None
+    pilot: IdentificationResult = None
+    first_stage: IdentificationResult = None
+    warnings: tuple = eqx.field(static=True, default=())
 
     @property
     def params(self):
@@ -58,6 +75,57 @@ def check_parameter(method: str, parameter, n_identified: int):
     return int(value)
 
 
+def _combination(item) -> str:
+    if not item.absorbed_by:
+        return f"{item.name} (no effect at all)"
+    terms = sorted(item.absorbed_by.items(), key=lambda t: -abs(t[1]))[:3]
+    more = " ..." if len(item.absorbed_by) > 3 else ""
+    return f"{item.name} (= " + " ".join(f"{c:+.3g} {n}" for n, c in terms) + more + ")"
+
+
+def unseen_directions(problem: CalibrationProblem) -> list:
+    """The identified parameters the problem's data cannot tell apart from others at its
+    start, each with the combination that has its effect: ``["name (= c name ...)", ...]``;
+    empty when the first linearisation has full rank."""
+    if int(problem.numerical_rank()) >= problem.n_identified:
+        return []
+    report = identifiability(problem.initial.jacobian, problem.identified_names)
+    return [_combination(item) for item in report.unidentifiable]
+
+
+def calibration_warnings(problem, method, choice, first_stage) -> tuple:
+    """The warnings of a calibration (see the module docstring)."""
+    warnings = []
+    unseen = unseen_directions(problem)
+    if unseen:
+        measurement = problem.measurement
+        rank = int(problem.numerical_rank())
+        fate = {
+            "ls": "least squares leaves them free: their values, and what they move, are arbitrary",
+            "re": "ridge holds them near their reference values: their errors stay (see the bias)",
+            "tsvd": "TSVD holds them at their reference values: their errors stay (see the bias)",
+        }[method]
+        warnings.append(
+            f"the {problem.n_identified} identified parameters have rank {rank} at the start under "
+            f"{measurement.dof}-DOF measurement ({', '.join(measurement.component_names)}): "
+            f"{problem.n_identified - rank} direction(s) cannot be seen, {'; '.join(unseen)}; {fate}"
+        )
+    if choice is not None and choice.gap_ratio is not None and choice.gap_ratio < CLEAR_GAP:
+        s = np.asarray(choice.pilot.final.singular_values)
+        k = choice.value
+        warnings.append(
+            f"k = {k} ({choice.rule}) cuts between singular values {s[k - 1]:.3g} and {s[k]:.3g} "
+            f"(ratio {choice.gap_ratio:.3g} < {CLEAR_GAP:g}): no clear gap, so the cut, and the result, "
+            "can move with a small change of the data"
+        )
+    if first_stage is not None and not bool(first_stage.converged):
+        warnings.append(
+            f"the first stage (TSVD on the {len(first_stage.coordinates)} parameters the nominal geometry shows) "
+            f"ended with {status_names(first_stage.status)}: the second stage starts from its best iterate"
+        )
+    return tuple(warnings)
+
+
 def calibrate(
     problem: CalibrationProblem,
     method: str = DEFAULT_METHOD,
@@ -72,11 +140,12 @@ def calibrate(
 
     **Arguments:**
 
-    - `problem`: a :class:`jaxcal.CalibrationProblem`.
+    - `problem`: a :class:`jaxcal.CalibrationProblem`; where it has a second stage, the first
+      runs first and the rest works on the second stage's problem (:func:`jaxcal.second_stage`).
     - `method`: ``"ls"``, ``"re"`` (ridge) or ``"tsvd"`` (the default).
     - `parameter`: ``"auto"`` (chosen by ``rule`` from ``grid``) or a value: the ridge
-      parameter ``mu`` (dimensionless, >= 0) or the truncation rank ``k`` (a whole number).
-      Must be ``"auto"`` for LS, which has none.
+      parameter ``mu`` (dimensionless, >= 0) or the truncation rank ``k`` (a whole number, in
+      [1, the number of parameters identified]). Must be ``"auto"`` for LS, which has none.
     - `rule`: ``"gcv"`` (the default), ``"lcurve"``, ``"discrepancy"`` or ``"holdout"``.
     - `grid`: the grid for ``"auto"``; :func:`jaxcal.default_grid` by default.
     - `throw`: raise :class:`jaxcal.IdentificationError` unless the identification converged.
@@ -85,20 +154,27 @@ def calibrate(
     """
     check_method(method)
     check_rule(rule)
-    choice = None
+    if method == "ls" and not (isinstance(parameter, str) and parameter == "auto"):
+        raise JaxcalInputError("least squares has no parameter: leave parameter='auto'")
+    if isinstance(parameter, str) and parameter != "auto":
+        raise JaxcalInputError(f"parameter must be 'auto' or a number, got {parameter!r}")
+    staged = second_stage(problem, **options)
+    problem = staged.problem
+    choice, pilot_result = None, None
     if method == "ls":
-        if not (isinstance(parameter, str) and parameter == "auto"):
-            raise JaxcalInputError("least squares has no parameter: leave parameter='auto'")
         value = None
     elif isinstance(parameter, str):
-        if parameter != "auto":
-            raise JaxcalInputError(f"parameter must be 'auto' or a number, got {parameter!r}")
         choice = choose_parameter(problem, method, rule, grid, **options)
-        value = choice.value
+        value, pilot_result = choice.value, choice.pilot
     else:
         value = check_parameter(method, parameter, problem.n_identified)
+        pilot_result = pilot(problem, **options)
     identification = identify(problem, make_solver(method, value), **options)
-    result = CalibrationResult(identification, method, value, None if choice is None else rule, choice)
+    result = CalibrationResult(
+        identification, problem, method, value, None if choice is None else rule, choice, pilot_result,
+        staged.first_stage, calibration_warnings(problem, method, choice, staged.first_stage),
+    )
     if throw:
         raise_if_failed(identification, f"calibration ({method})")
     return result
+

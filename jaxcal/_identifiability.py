@@ -246,13 +246,35 @@ def model_identifiability(
     return identifiability(jac.weighted(measurement), parameter_names(params), rtol=rtol)
 
 
+#: The generic geometry of a model: its nominal parameters plus one fixed draw (this seed) of
+#: the default errors (0.1 mm, 1 mrad), a typical real machine. A design can be a special
+#: point of its parameterisation (the tracker's three RU axes meet exactly in the U centre, so
+#: its axis directions have no effect at all there); at a generic geometry every parameter has
+#: the effects it has on a real machine.
+GENERIC_SEED = 2016
+
+
 @functools.lru_cache(maxsize=32)
-def _nominal_six_dof_jacobian(manipulator: AbstractManipulator, n_poses: int, seed: int):
+def _six_dof_jacobian(manipulator: AbstractManipulator, n_poses: int, seed: int, generic: bool):
+    """The 6-DOF identification Jacobian of all parameters at ``n_poses`` random poses, at the
+    nominal or the generic geometry (one compiled Jacobian serves every measurement)."""
+    from ._simulation import perturb_parameters
+
     params = manipulator.nominal_parameters()
+    if generic:
+        params = perturb_parameters(params, jax.random.PRNGKey(GENERIC_SEED))
     tasks = sample_tasks(manipulator, jax.random.PRNGKey(seed), n_poses)
-    q = inverse_kinematics(manipulator, params, tasks).actuators
+    q = inverse_kinematics(manipulator, manipulator.nominal_parameters(), tasks).actuators
     six = Measurement(dof=6, tool_point=manipulator.measurement_point)
     return identification_jacobian(manipulator, params, q, six)
+
+
+def _measured_rows(manipulator, dof, n_poses, seed, generic):
+    """The column-normalised rows of the ``dof``-DOF measurement, (rows, n_params), NumPy."""
+    measurement = Measurement(dof=dof, tool_point=manipulator.measurement_point)
+    six = _six_dof_jacobian(manipulator, n_poses, seed, generic)
+    rows = six.jacobian[:, np.asarray(measurement.components), :] * measurement.weights[None, :, None]
+    return np.asarray(rows.reshape(-1, rows.shape[-1]))
 
 
 @functools.lru_cache(maxsize=32)
@@ -266,16 +288,49 @@ def base_parameter_indices(
     reference study identifies the 6-DOF base set whatever is measured; pass the ``dof``
     actually measured for that measurement's own base set.
     """
-    measurement = Measurement(dof=dof, tool_point=manipulator.measurement_point)
-    six = _nominal_six_dof_jacobian(manipulator, n_poses, seed)
-    # The rows of the 6-DOF Jacobian: one compiled Jacobian serves every measurement.
-    rows = six.jacobian[:, np.asarray(measurement.components), :] * measurement.weights[None, :, None]
-    report = identifiability(rows.reshape(-1, rows.shape[-1]), parameter_names(manipulator.nominal_parameters()))
-    return report.base_indices
+    rows = _measured_rows(manipulator, dof, n_poses, seed, generic=False)
+    return identifiability(rows, parameter_names(manipulator.nominal_parameters())).base_indices
+
+
+@functools.lru_cache(maxsize=32)
+def generic_base_indices(
+    manipulator: AbstractManipulator, dof: int, first: tuple, n_poses: int = 50, seed: int = 0
+) -> tuple:
+    """The base set at the generic geometry (:data:`GENERIC_SEED`) that keeps ``first``.
+
+    QR with column pivoting of the column-normalised ``dof``-DOF Jacobian at the generic
+    geometry, with the columns ``first`` (for example the nominal base set) taken first and the
+    others added by the pivoting up to the generic numerical rank. Equal to ``first`` when the
+    nominal geometry is not special; larger where the design hides parameters that a real
+    machine shows (the tracker: 29 at the nominal geometry, 35 at a generic one).
+    """
+    rows = _measured_rows(manipulator, dof, n_poses, seed, generic=True)
+    normalised = rows / np.where(np.linalg.norm(rows, axis=0) > 0, np.linalg.norm(rows, axis=0), 1.0)
+    singular_values = np.linalg.svd(normalised, compute_uv=False)
+    rank = int(np.sum(singular_values > RANK_RTOL * singular_values[0]))
+    first = tuple(int(i) for i in first)
+    basis, _ = np.linalg.qr(normalised[:, list(first)])
+    residual = normalised - basis @ (basis.T @ normalised)
+    residual[:, list(first)] = 0.0
+    extra = _pivot_order(residual, max(rank - len(first), 0))
+    return tuple(sorted(set(first) | set(extra)))
 
 
 #: How :class:`jaxcal.CalibrationProblem` can be told which parameters to identify.
 IDENTIFIED_SETS = ("complete", "measured")
+
+
+def resolve_second_stage(manipulator: AbstractManipulator, measurement: Measurement, identified) -> tuple:
+    """The set a second stage identifies from the first stage's result, for a named set
+    (``"complete"``: the 6-DOF sets; ``"measured"``: those of the measurement): the generic
+    base set that keeps the nominal one (:func:`generic_base_indices`); ``()`` when it is no
+    larger, or for a set given by names or indices."""
+    if not isinstance(identified, str):
+        return ()
+    first = resolve_identified(manipulator, measurement, identified)
+    dof = 6 if identified == "complete" else measurement.dof
+    extended = generic_base_indices(manipulator, dof, first)
+    return extended if len(extended) > len(first) else ()
 
 
 def resolve_identified(manipulator: AbstractManipulator, measurement: Measurement, identified) -> tuple:

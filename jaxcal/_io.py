@@ -535,7 +535,10 @@ def _floats(values) -> list:
 
 def result_payload(problem, calibration, uncertainty, **sources) -> dict:
     """The ``result.json`` of ``jaxcal calibrate``: the method and its parameter, the
-    identified set, every diagnostic, the uncertainty, and the parameters (under
+    identified set (the second stage's where there is one; ``diagnostics.first_stage`` says
+    how the first ended), every diagnostic (``gap_ratio`` for TSVD with a rule), the
+    uncertainty with the bias estimate (``uncertainty.bias``, null for LS), the warnings of
+    :func:`jaxcal.calibrate` (``"warnings"``, a list of str), and the parameters (under
     ``"identified_parameters"`` only when the identification converged; otherwise the best
     iterate is kept for inspection under ``"best_iterate_parameters"``, which no command reads)."""
     from ._identification import status_names
@@ -559,6 +562,18 @@ def result_payload(problem, calibration, uncertainty, **sources) -> dict:
         "residual_history": _floats(np.asarray(identification.residual_history)[: iterations + 1]),
         "step_history": _floats(np.asarray(identification.step_history)[:iterations]),
     }
+    choice = calibration.choice
+    if choice is not None and choice.gap_ratio is not None:
+        diagnostics["gap_ratio"] = choice.gap_ratio  # s_k / s_(k+1) at the chosen k
+    first = calibration.first_stage
+    if first is not None:
+        diagnostics["first_stage"] = {
+            "identified": len(first.coordinates),
+            "status": str(status_names(first.status)),
+            "converged": bool(first.converged),
+            "iterations": int(first.iterations),
+            "residual_norm_after": float(first.final_residual_norm),
+        }
     names = problem.identified_names
     payload = {
         "model": problem.manipulator.name,
@@ -576,7 +591,10 @@ def result_payload(problem, calibration, uncertainty, **sources) -> dict:
             "degrees_of_freedom": uncertainty.degrees_of_freedom,
             "correlation_threshold": uncertainty.correlation_threshold,
             "correlations": [p._asdict() for p in uncertainty.correlations],
+            # What the regularisation leaves: null for least squares, which filters nothing.
+            "bias": None if uncertainty.bias is None else dict(zip(names, _floats(uncertainty.bias))),
         },
+        "warnings": list(calibration.warnings),
         "units": dict(zip(parameter_names(identification.params), parameter_units(identification.params))),
     }
     key = "identified_parameters" if diagnostics["converged"] else "best_iterate_parameters"

@@ -1,7 +1,7 @@
 """Choosing the ridge parameter ``mu`` or the truncation rank ``k`` without trial and error.
 
 The SVD rules look at the problem linearised at a *pilot* identification (TSVD at the
-structural rank, :func:`pilot_rank`), in the coordinates its last iteration left: singular
+numerical rank at the start, :func:`pilot`), in the coordinates its last iteration left: singular
 values ``s``, ``U^T r``, ``V^T x`` and the residual norm (:class:`jaxcal.LinearStep`). With
 ``x`` the regularised deviation at the pilot, the problem ``min |J (x' - x) - r|^2 + mu |x'|^2``
 linearised there is a standard one in ``x'`` with right-hand side ``r + J x``, whose SVD
@@ -26,8 +26,8 @@ Rules (Hansen, *Rank-Deficient and Discrete Ill-Posed Problems*, 1998, ch. 7):
 - ``holdout``: validation on held-out poses (every ``HOLDOUT_EVERY``-th), which needs the full
   nonlinear identification of the training poses for every grid value (one vmapped sweep).
 
-No rule may pick a truncation rank above the structural rank: those directions are rounding
-noise, and keeping them is exactly the least-squares failure.
+No rule may pick a truncation rank above the numerical rank at the start: those directions
+are rounding noise, and keeping them is exactly the least-squares failure.
 """
 
 import equinox as eqx
@@ -37,7 +37,6 @@ import numpy as np
 
 from ._batch import sweep
 from ._errors import JaxcalInputError
-from ._identifiability import base_parameter_indices
 from ._identification import IdentificationResult, identify
 from ._jacobian import predict_measurements
 from ._methods import RULES, check_method, check_rule, default_grid, make_solver
@@ -150,6 +149,20 @@ def rule_curves(pilot: IdentificationResult, method: str, grid, n_rows) -> RuleC
     )
 
 
+#: A truncation whose gap ratio ``s_k / s_(k+1)`` is below this cuts between nearly equal
+#: singular values: the cut, and the result, can move with a small change of the data.
+CLEAR_GAP = 2.0
+
+
+def gap_ratio(singular_values, k: int) -> float:
+    """``s_k / s_(k+1)`` of descending singular values (n,) for a truncation at ``k``
+    (1-based; inf for ``k = n``): how clear the gap is that TSVD cuts at."""
+    s = np.asarray(singular_values)
+    if k >= s.size:
+        return float("inf")
+    return float(s[k - 1] / s[k]) if s[k] > 0 else float("inf")
+
+
 class ParameterChoice(eqx.Module):
     """Result of :func:`choose_parameter`.
 
@@ -159,6 +172,9 @@ class ParameterChoice(eqx.Module):
     - `grid`: (G,) the values chosen from.
     - `index`: the grid index chosen; `value`: ``grid[index]`` (a float mu or an int k).
     - `curves`: the :class:`RuleCurves` of the SVD rules (for plots), at the pilot.
+    - `pilot`: the pilot :class:`jaxcal.IdentificationResult` the SVD rules read.
+    - `gap_ratio`: for TSVD, ``s_k / s_(k+1)`` of the pilot's singular values at the chosen
+      k (below :data:`CLEAR_GAP` the cut is not at a gap); None for ridge.
     - `validation_error`: (G,) weighted residual norm on the held-out poses (``holdout``
       only; inf where the identification broke down), else None.
     """
@@ -169,19 +185,15 @@ class ParameterChoice(eqx.Module):
     index: int = eqx.field(static=True)
     value: object = eqx.field(static=True)
     curves: RuleCurves
+    pilot: IdentificationResult
+    gap_ratio: object = eqx.field(static=True, default=None)
     validation_error: object = None
 
 
-def pilot_rank(problem: CalibrationProblem) -> int:
-    """Truncation rank of the pilot identification: the structural rank of the identified set
-    under the problem's measurement (at the nominal geometry, from random poses)."""
-    measured = set(base_parameter_indices(problem.manipulator, problem.measurement.dof))
-    return len(measured & set(problem.identified))
-
-
 def pilot(problem: CalibrationProblem, **options) -> IdentificationResult:
-    """The pilot identification the SVD rules read: TSVD at :func:`pilot_rank`."""
-    return identify(problem, TruncatedSVD(pilot_rank(problem)), **options)
+    """The pilot identification the SVD rules read: TSVD at the problem's numerical rank at
+    its start (:meth:`jaxcal.CalibrationProblem.numerical_rank`)."""
+    return identify(problem, TruncatedSVD(problem.numerical_rank()), **options)
 
 
 def holdout_mask(n_poses: int):
@@ -230,7 +242,8 @@ def choose_parameter(
     check_method(method, regularised=True)
     check_rule(rule)
     grid = default_grid(method, problem.n_identified) if grid is None else jnp.asarray(grid)
-    curves = rule_curves(pilot(problem, **options), method, grid, problem.n_rows)
+    pilot_result = pilot(problem, **options)
+    curves = rule_curves(pilot_result, method, grid, problem.n_rows)
     validation_error = None
     if rule == "holdout":
         train, validation = check_holdout(problem)
@@ -241,7 +254,8 @@ def choose_parameter(
         index = int(curves.index(rule))
     host_grid = np.asarray(grid)
     value = float(host_grid[index]) if method == "re" else int(host_grid[index])
-    return ParameterChoice(method, rule, host_grid, index, value, curves, validation_error)
+    gap = gap_ratio(pilot_result.final.singular_values, value) if method == "tsvd" else None
+    return ParameterChoice(method, rule, host_grid, index, value, curves, pilot_result, gap, validation_error)
 
 
 __all__ = ["RULES"]

@@ -25,7 +25,7 @@ import numpy as np
 from ._config import require_float64
 from ._data import CalibrationData
 from ._errors import JaxcalInputError
-from ._identifiability import RANK_RTOL, resolve_identified
+from ._identifiability import RANK_RTOL, resolve_identified, resolve_second_stage
 from ._jacobian import identification_jacobian
 from ._manipulator import AbstractManipulator
 from ._measurement import Measurement
@@ -94,6 +94,12 @@ class CalibrationProblem(eqx.Module):
     - `reference`: what regularisation pulls towards and the value of every parameter not
       identified; ``start`` by default, or the nominal parameters when neither is given.
       ``start`` may differ from it only in identified parameters.
+    - `second_stage`: the larger set a second stage identifies, from the first stage's result
+      (see :func:`jaxcal.second_stage`): ``"auto"`` (the default) takes, for a named
+      ``identified``, the generic base set that keeps it
+      (:func:`jaxcal.resolve_second_stage`; none for models whose nominal geometry hides
+      nothing), and none for a set given by names or indices; or a tuple of flat indices
+      containing ``identified``, or ``()``.
 
     The manipulator and the measurement are static (hashable design values), so a problem
     passes through ``jax.jit`` and ``jax.vmap`` as its arrays alone.
@@ -103,14 +109,15 @@ class CalibrationProblem(eqx.Module):
     problem, so a sweep over solvers computes it once for the whole grid.
 
     **Fields:** `manipulator`, `measurement`, `data`, `identified` (ascending tuple of flat
-    indices), `reference`, `start` ((n,) coordinates), `column_scale` ((n,) D),
-    `initial` (the :class:`Linearisation` at the start).
+    indices), `second_stage` (tuple, possibly empty), `reference`, `start` ((n,)
+    coordinates), `column_scale` ((n,) D), `initial` (the :class:`Linearisation` at the start).
     """
 
     manipulator: AbstractManipulator = eqx.field(static=True)
     measurement: Measurement = eqx.field(static=True)
     data: CalibrationData
     identified: tuple = eqx.field(static=True)
+    second_stage: tuple = eqx.field(static=True)
     reference: AbstractParameters
     start: jax.Array
     column_scale: jax.Array
@@ -124,6 +131,7 @@ class CalibrationProblem(eqx.Module):
         identified="complete",
         start: AbstractParameters = None,
         reference: AbstractParameters = None,
+        second_stage="auto",
     ):
         require_float64()
         if not isinstance(manipulator, AbstractManipulator):
@@ -134,6 +142,14 @@ class CalibrationProblem(eqx.Module):
             raise JaxcalInputError(f"data must be a jaxcal.CalibrationData, got {type(data).__name__}")
         _check_data(manipulator, measurement, data)
         self.identified = resolve_identified(manipulator, measurement, identified)
+        if isinstance(second_stage, str):
+            if second_stage != "auto":
+                raise JaxcalInputError(f"second_stage must be 'auto', a tuple of flat indices or (), got {second_stage!r}")
+            second_stage = resolve_second_stage(manipulator, measurement, identified)
+        second_stage = tuple(int(i) for i in second_stage)
+        if second_stage and not set(self.identified) < set(second_stage):
+            raise JaxcalInputError("second_stage must contain every identified parameter, and more")
+        self.second_stage = tuple(sorted(second_stage))
         if reference is None:
             reference = start if start is not None else manipulator.nominal_parameters()
         if start is None:
@@ -206,7 +222,14 @@ class CalibrationProblem(eqx.Module):
         return self.measurement.dof * jnp.sum(self.data.row_weights > 0, axis=-1)
 
     def with_data(self, data: CalibrationData) -> "CalibrationProblem":
-        """The same problem (identified set, reference, start) on other data."""
+        """The same problem (identified sets, reference, start) on other data."""
         return CalibrationProblem(
-            self.manipulator, self.measurement, data, self.identified, self.parameters(self.start), self.reference
+            self.manipulator, self.measurement, data, self.identified, self.parameters(self.start), self.reference,
+            self.second_stage,
         )
+
+    def numerical_rank(self):
+        """Rank of the first linearisation (singular values above ``RANK_RTOL`` times the
+        largest): how many directions of the identified set the data can see from the start."""
+        s = jnp.linalg.svd(self.initial.jacobian, compute_uv=False)
+        return jnp.sum(s > RANK_RTOL * s[..., :1], axis=-1)

@@ -8,9 +8,19 @@ filter factors ``f``, the estimate ``V diag(f / s) U^T r`` has covariance
 
 in the problem's coordinates (``sigma^2`` is the residual variance; 1 if the noise std were
 exact). Undoing the column scaling gives the covariance of the parameters in SI units, their
-standard errors (square roots of its diagonal) and their correlations. Directions the filter
-discards (TSVD) or damps (ridge) get no or little variance: their uncertainty is then a bias,
-which standard errors do not show; the filter factors in the result say where that happens.
+standard errors (square roots of its diagonal) and their correlations.
+
+Directions the filter discards (TSVD) or damps (ridge) get no or little variance: their
+uncertainty is a bias, which standard errors do not show. Given the pilot identification (TSVD
+at the numerical rank, the least regularised estimate the data supports), the bias is
+estimated as what the filter removes from the pilot's estimate ``x_p``, with the sign of
+the estimate minus the truth:
+
+    b = -V diag(1 - f) V^T x_p      (in the problem's coordinates; b / D in SI units),
+
+so a user sees, parameter by parameter, where the standard error understates the error. The
+estimate carries the pilot's own noise along those directions (``sigma / s_i`` each): where it
+is large against the standard error, the parameter is poorly determined either way.
 
 Everything is read from the identification's last linearisation
 (:attr:`jaxcal.IdentificationResult.final`): no Jacobian is evaluated again.
@@ -46,6 +56,8 @@ class ParameterUncertainty(eqx.Module):
     - `correlation_threshold`: the ``|r|`` from which a pair is listed.
     - `correlations`: the pairs with ``|r| >= threshold``, strongest first: what the data could
       not tell apart.
+    - `bias`: (n,) the estimated bias of each parameter, SI units (see the module docstring);
+      None when no pilot was given; zero for least squares (nothing filtered).
     """
 
     names: tuple = eqx.field(static=True)
@@ -55,16 +67,21 @@ class ParameterUncertainty(eqx.Module):
     degrees_of_freedom: float = eqx.field(static=True)
     correlation_threshold: float = eqx.field(static=True)
     correlations: tuple = eqx.field(static=True)
+    bias: np.ndarray = None
 
     def standard_error(self, name: str) -> float:
         return float(self.standard_errors[self.names.index(name)])
 
 
 def parameter_uncertainty(
-    problem: CalibrationProblem, identification: IdentificationResult, correlation_threshold: float = 0.9
+    problem: CalibrationProblem,
+    identification: IdentificationResult,
+    pilot: IdentificationResult = None,
+    correlation_threshold: float = 0.9,
 ) -> ParameterUncertainty:
-    """Standard errors (SI units), the residual variance and strong correlations of one
-    identification of ``problem`` (see the module docstring)."""
+    """Standard errors (SI units), the residual variance, strong correlations and, given the
+    ``pilot`` identification of the same problem, the bias estimate of one identification of
+    ``problem`` (see the module docstring)."""
     final = identification.final
     s = np.asarray(final.singular_values)
     vt = np.asarray(final.right_singular_vectors)
@@ -85,4 +102,7 @@ def parameter_uncertainty(
         if np.isfinite(corr[a, b]) and abs(corr[a, b]) >= correlation_threshold
     ]
     pairs.sort(key=lambda p: -abs(p.correlation))
-    return ParameterUncertainty(names, se, covariance, variance, dof, correlation_threshold, tuple(pairs))
+    bias = None
+    if pilot is not None:
+        bias = -(vt.T @ ((1.0 - f) * (vt @ np.asarray(pilot.coordinates)))) / scale
+    return ParameterUncertainty(names, se, covariance, variance, dof, correlation_threshold, tuple(pairs), bias)

@@ -61,9 +61,8 @@ def _entry(tree, i):
 @pytest.mark.parametrize("name", MODEL_NAMES)
 def test_noise_free_least_squares_recovers_the_truth(name):
     # The 3-PRS's redundancies are exact, so errors on every parameter are recovered up to
-    # them. The tracker's hold only to first order about the nominal geometry (for example a
-    # tilt of the column axis equals a shift of its foot point only for small angles), so it
-    # gets errors on its identifiable parameters; see the next test for all of them.
+    # them. The tracker gets errors on its nominal base set only, so that one stage suffices
+    # and the identified values can be compared; test_consistency.py puts errors everywhere.
     manipulator = jaxcal.get_model(name)
     only = None if name == "3prs" else jaxcal.base_parameter_indices(manipulator, 6)
     problem, true, targets, _ = _case(name, 6, 1, noise=False, only=only)
@@ -77,15 +76,6 @@ def test_noise_free_least_squares_recovers_the_truth(name):
         nominal = manipulator.nominal_parameters()
         expected = true.actuator_offset + (true.base_point[:, 2] - nominal.base_point[:, 2])
         np.testing.assert_allclose(identification.params.actuator_offset, expected, atol=1e-9)
-
-
-def test_noise_free_tracker_with_errors_everywhere_is_left_with_second_order_errors():
-    problem, true, targets, before = _case("ru-pus-prs", 6, 1, noise=False)
-    result = jaxcal.calibrate(problem, method="ls")
-    assert bool(result.identification.converged)
-    after = _max_position_error(problem, result.params, true, targets)
-    # Errors of 1 mrad on parameters unidentifiable at first order leave (1e-3)^2 x 1.2 m.
-    assert after < 1e-5 and after < 1e-2 * float(jnp.max(before.position_error))
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)

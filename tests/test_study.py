@@ -64,11 +64,11 @@ _MONTE_CARLO = textwrap.dedent(
     import json, sys
     import jax, numpy as np
     import jaxcal
-    from jaxcal.study import StudySettings, monte_carlo
+    from jaxcal.study import StudySettings, monte_carlo, trial_keys
     jaxcal.configure()
     settings = StudySettings(n_poses=16, ridge_grid_size=6, max_iterations=8)
     robot = jaxcal.get_model("3prs")
-    out = monte_carlo(robot, 6, settings, 5, jax.random.PRNGKey(3), jaxcal.task_grid(robot, 2),
+    out = monte_carlo(robot, 6, settings, trial_keys(3, robot.name, 5), jaxcal.task_grid(robot, 2),
                       methods=("tsvd",))
     json.dump({"devices": jax.device_count(),
                "before": np.asarray(out.before.max_position_error).tolist(),

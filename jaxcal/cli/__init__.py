@@ -101,7 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("reproduce", "reproduce the reference study: tables, figures and report.md")
     p.add_argument("--out", default="reproduction", help="output directory (reproduction)")
     p.add_argument("--quick", action="store_true", help="a small run (tests, a first look)")
-    p.add_argument("--trials", type=int, default=0, help="Monte Carlo trials (0: none)")
+    p.add_argument("--trials", type=int, default=None,
+                   help="realisations the findings are judged over (24; --quick: 8; 0: none)")
+    p.add_argument("--model", action="append",
+                   help="a model to study (repeatable; default: the reference study's 3prs and ru-pus-prs)")
     return parser
 
 

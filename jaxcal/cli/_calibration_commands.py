@@ -1,9 +1,10 @@
 """``jaxcal simulate``, ``calibrate``, ``evaluate`` and ``compensate``: the calibration workflow."""
 
 import os
+import sys
 
 from .._errors import JaxcalInputError
-from ._common import ComputationFailed, emit, model
+from ._common import ComputationFailed, emit, error_line, model
 
 
 def simulate(args) -> None:
@@ -59,7 +60,9 @@ def calibrate(args) -> None:
     check_output_path(args.out, args.force)
     file = jaxcal.read_measurements(args.measurements, manipulator)
     measurement = file.measurement(manipulator, args.position_std, args.orientation_std)
-    identified = jaxcal.resolve_identified(manipulator, measurement, args.base)
+    identified = jaxcal.resolve_second_stage(manipulator, measurement, args.base) or jaxcal.resolve_identified(
+        manipulator, measurement, args.base
+    )
     if file.data.measured.size < len(identified):
         raise JaxcalInputError(
             f"{args.measurements}: {file.data.n_poses} poses x {file.dof} components = "
@@ -68,20 +71,26 @@ def calibrate(args) -> None:
     if args.method == "ls" and args.param != "auto":
         raise JaxcalInputError("--param does not apply to --method ls")
     parameter = args.param if args.param == "auto" else parse_floats(args.param, "--param")[0]
-    problem = jaxcal.CalibrationProblem(manipulator, measurement, file.data, identified)
+    problem = jaxcal.CalibrationProblem(manipulator, measurement, file.data, args.base)  # named: stages resolved
     result = jaxcal.calibrate(problem, args.method, parameter, args.rule, max_iterations=args.max_iterations)
-    uncertainty = jaxcal.parameter_uncertainty(problem, result.identification)
-    payload = result_payload(problem, result, uncertainty, measurements=args.measurements, base=args.base)
+    uncertainty = jaxcal.parameter_uncertainty(result.problem, result.identification, result.pilot)
+    payload = result_payload(result.problem, result, uncertainty, measurements=args.measurements, base=args.base)
     write_json(args.out, payload, args.force)
     diagnostics = payload["diagnostics"]
+    stages = ""
+    if result.first_stage is not None:
+        stages = f"; {len(problem.identified)} then {result.problem.n_identified} parameters (two stages)"
     summary = (
         f"{args.method} on {file.data.n_poses} poses ({file.dof}-DOF): {diagnostics['status']} after "
         f"{diagnostics['iterations']} iterations; weighted residual {diagnostics['residual_norm_before']:.4g} -> "
         f"{diagnostics['residual_norm_after']:.4g}"
         + (f"; {jaxcal.METHODS[args.method].parameter} = {result.parameter} ({result.rule or 'given'})"
            if args.method != "ls" else "")
+        + stages
         + f"; wrote {args.out}"
     )
+    for warning in result.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
     emit(args, payload, summary)
     if not diagnostics["converged"]:
         raise ComputationFailed(
@@ -109,14 +118,9 @@ def evaluate(args) -> None:
         "before": before.as_dict(),
         "after": after.as_dict(),
     }
-    lines = [f"output errors of {manipulator.name} over {targets.shape[0]} targets of the output range:"]
-    for label, errors in (("before", before), ("after", after)):
-        lines.append(
-            f"  {label:<6} position max {float(errors.max_position_error) * 1e6:9.3f} um, mean "
-            f"{float(errors.mean_position_error) * 1e6:9.3f} um; orientation max "
-            f"{float(errors.max_orientation_error) * 1e6:9.3f} urad, mean "
-            f"{float(errors.mean_orientation_error) * 1e6:9.3f} urad"
-        )
+    lines = [f"output errors of {manipulator.name} over {targets.shape[0]} targets of the output range "
+             "(tilt: of the tool axis, spin: about it):"]
+    lines += [f"  {label:<6} {error_line(errors)}" for label, errors in (("before", before), ("after", after))]
     emit(args, payload, "\n".join(lines))
 
 
@@ -135,12 +139,18 @@ def compensate(args) -> None:
     reachable = np.asarray(ik.converged & ik.within_stroke)
     in_range = np.asarray(jaxcal.within_output_range(manipulator, jnp.asarray(targets)))
     text = commands_csv(manipulator, targets, ik, in_range, {"parameters": args.params, "targets": args.targets})
+    # What the compensation corrects: the errors the nominal commands would leave on the
+    # machine the identified parameters describe.
+    correction = jaxcal.output_errors(manipulator, manipulator.nominal_parameters(), params, jnp.asarray(targets))
     write_atomic(args.out, text, args.force)
     payload = {
         "model": manipulator.name,
         "targets": int(targets.shape[0]),
         "in_workspace": int(reachable.sum()),
         "outside_workspace_rows": [int(i) + 1 for i in np.flatnonzero(~reachable)],
+        "corrected_errors": correction.statistics().as_dict(),
         "out": args.out,
     }
-    emit(args, payload, f"{int(reachable.sum())} of {targets.shape[0]} targets in the workspace; wrote {args.out}")
+    emit(args, payload, f"{int(reachable.sum())} of {targets.shape[0]} targets in the workspace; wrote {args.out}\n"
+         f"the nominal commands' errors on the calibrated model, which the commands correct:\n"
+         f"  {error_line(correction.statistics())}")

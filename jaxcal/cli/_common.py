@@ -24,3 +24,21 @@ def model(args):
     import jaxcal
 
     return jaxcal.get_model(args.model)
+
+
+def error_line(errors) -> str:
+    """One line of output-error statistics (a :class:`jaxcal.OutputErrorStatistics`) in um and
+    urad: position, tilt (of the tool axis) and spin (about it) apart; the count of failed
+    targets where there are any (the statistics are over the others)."""
+    def pair(name, max_value, mean_value, scale, unit):
+        return f"{name} max {float(max_value) * scale:9.3f} {unit}, mean {float(mean_value) * scale:9.3f} {unit}"
+
+    line = "; ".join([
+        pair("position", errors.max_position_error, errors.mean_position_error, 1e6, "um"),
+        pair("tilt", errors.max_tilt_error, errors.mean_tilt_error, 1e6, "urad"),
+        pair("spin", errors.max_spin_error, errors.mean_spin_error, 1e6, "urad"),
+    ])
+    failed = int(errors.n_failed)
+    if failed:
+        line += f" ({failed} of {int(errors.n_targets)} targets not reached, not counted)"
+    return line

@@ -11,9 +11,21 @@ def reproduce(args) -> None:
 
     from ..study import StudySettings, reproduce
 
-    if args.trials < 0:
+    models = tuple(args.model) if args.model else None
+    if args.trials is not None and args.trials < 0:
         raise JaxcalInputError(f"--trials must be >= 0, got {args.trials}")
-    settings = StudySettings.quick(args.trials) if args.quick else StudySettings(trials=args.trials)
+    settings = StudySettings.quick() if args.quick else StudySettings()
+    changes = {}
+    if args.trials is not None:
+        changes["trials"] = args.trials
+    if models:
+        import jaxcal
+
+        changes["models"] = tuple(jaxcal.get_model(m).name if ":" not in m else m for m in models)
+    if changes:
+        import dataclasses
+
+        settings = dataclasses.replace(settings, **changes)
     start = time.perf_counter()
 
     def progress(message):
@@ -22,5 +34,5 @@ def reproduce(args) -> None:
     result = reproduce(args.out, settings, progress)
     lines = [f"reproduced the study in {result.seconds:.0f} s; wrote {args.out}/report.md", ""]
     for finding in result.findings:
-        lines.append(f"- {finding.claim}: {finding.verdict}")
+        lines.append(f"- {finding.claim}: {finding.verdict} (held in {finding.share})")
     emit(args, result.summary, "\n".join(lines))

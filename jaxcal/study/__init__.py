@@ -1,6 +1,12 @@
-"""The reference study reproduced end to end: ``jaxcal reproduce`` (see :func:`reproduce`)."""
+"""The reference study reproduced end to end: ``jaxcal reproduce`` (see :func:`reproduce`).
 
-import json
+For each model and measurement (6- and 5-DOF): one realisation in full (the paper's tables:
+LS, RE over its grid of mu and TSVD over every k, every parameter-choice rule, the figures),
+the same grids for a few more realisations (the acceptable ranges of mu and k), and a Monte
+Carlo over ``trials`` realisations of errors and noise (LS, RE and TSVD by GCV), over which
+every finding of the paper is judged (:mod:`jaxcal.study._findings`).
+"""
+
 import os
 import time
 from typing import NamedTuple
@@ -11,33 +17,29 @@ from .._io import write_atomic
 from .._kinematics import task_grid
 from ..models import get_model
 from . import _figures, _report
-from ._cases import StudyCase, acceptable_range, run_case
+from ._cases import StudyCase, acceptable_range, run_case, trial_keys
 from ._comparison import MethodComparison, compare_methods
+from ._findings import Evidence, Finding, judge
 from ._monte_carlo import MonteCarloSamples, monte_carlo, summarise
-from ._settings import StudySettings
+from ._settings import STUDY_MODELS, StudySettings
 
-MODELS = ("3prs", "ru-pus-prs")
 DOFS = (6, 5)
 
 
 def _chain_filter(model):
+    """Which identified parameters Table 5 shows: one chain of the 3-PRS, the tracker's PRS
+    chain, everything of another model."""
     if model == "3prs":
         return lambda name: "[0]" in name
-    return lambda name: name.startswith("prs_")
-
-
-class Finding(NamedTuple):
-    """One of the reference study's claims, as this run judges it."""
-
-    claim: str
-    verdict: str
-    evidence: str
+    if model == "ru-pus-prs":
+        return lambda name: name.startswith("prs_")
+    return lambda name: True
 
 
 class Reproduction(NamedTuple):
-    """Result of :func:`reproduce`: the cases, the findings, the Monte Carlo summaries
-    (``{"model/dof": (MethodSummary, ...)}``), the run time (s) and ``summary`` (what
-    ``summary.json`` holds)."""
+    """Result of :func:`reproduce`: the tables' cases, the findings, the Monte Carlo
+    summaries (``{"model/dof": (MethodSummary, ...)}``), the run time (s) and ``summary``
+    (what ``summary.json`` holds)."""
 
     cases: list
     findings: list
@@ -46,124 +48,103 @@ class Reproduction(NamedTuple):
     summary: dict
 
 
+def _samples_rows(model, dof, samples) -> list:
+    rows = []
+    for method in samples.methods:
+        errors = samples.errors[method]
+        for t in range(samples.simulation_ok.size):
+            rows.append([
+                model, dof, t, method.upper(), samples.status[method][t], int(samples.iterations[method][t]),
+                "-" if method == "ls" else f"{samples.parameter[method][t]:.4g}",
+                f"{float(errors.max_position_error[t]) * 1e6:.4g}", f"{float(errors.max_tilt_error[t]) * 1e6:.4g}",
+                f"{float(errors.max_spin_error[t]) * 1e6:.4g}",
+            ])
+    return rows
+
+
+MONTE_CARLO_HEADER = ["model", "dof", "realisation", "method", "status", "iterations", "parameter",
+                      "max pos (um)", "max tilt (urad)", "max spin (urad)"]
+
+
 def reproduce(directory: str, settings: StudySettings = StudySettings(), progress=print) -> Reproduction:
     """Run the whole study and write its tables, figures, ``report.md`` and ``summary.json``
-    into ``directory``."""
+    into ``directory`` (created if missing; its files of the same names are replaced)."""
     os.makedirs(directory, exist_ok=True)
     start = time.perf_counter()
-    cases = []
-    sections = []
-    for model in MODELS:
+    cases, evidence, monte_carlo_summary, mc_rows = [], [], {}, []
+    for model in settings.models:
         manipulator = get_model(model)
+        keys = trial_keys(settings.seed, manipulator.name, max(settings.trials, settings.range_trials, 1))
+        targets = task_grid(manipulator, settings.points_for(manipulator))
+        samples, ranges, headline = {}, {}, {}
         for dof in DOFS:
             t0 = time.perf_counter()
-            cases.append(run_case(manipulator, dof, settings, progress))
-            progress(f"{model}, {dof}-DOF: done in {time.perf_counter() - t0:.1f} s")
+            case = run_case(manipulator, dof, settings, progress, keys[0])
+            cases.append(case)
+            headline[dof] = case
+            ranges[dof] = [case.comparison.grids]
+            for t in range(1, settings.range_trials):
+                progress(f"{manipulator.name}, {dof}-DOF: the grids again for realisation {t}")
+                other = run_case(manipulator, dof, settings, None, keys[t], spectra=False)
+                ranges[dof].append(other.comparison.grids)
+            if settings.trials > 0:
+                progress(f"{manipulator.name}, {dof}-DOF: Monte Carlo over {settings.trials} realisations "
+                         f"({jax.device_count()} device(s))")
+                samples[dof] = monte_carlo(manipulator, dof, settings, keys[: settings.trials], targets)
+                monte_carlo_summary[f"{manipulator.name}/{dof}"] = summarise(samples[dof])
+                mc_rows += _samples_rows(manipulator.name, dof, samples[dof])
+            progress(f"{manipulator.name}, {dof}-DOF: done in {time.perf_counter() - t0:.1f} s")
+        evidence.append(Evidence(manipulator.name, samples, ranges, headline))
 
     progress("writing tables")
-    for model in MODELS:
+    sections = []
+    for model in settings.models:
         manipulator = get_model(model)
-        sections.append(f"### Nominal structure parameters of {model} (Tables 1-2)\n\n"
-                        + _report.write_table(directory, f"table1_{model}_nominal_parameters",
+        sections.append(f"### Nominal structure parameters of {manipulator.name} (Tables 1-2)\n\n"
+                        + _report.write_table(directory, f"table1_{manipulator.name}_nominal_parameters",
                                               ["parameter", "value", "unit"], _report.parameter_table(manipulator)))
-        sections.append(f"### Output range of {model} (Tables 3-4)\n\n"
-                        + _report.write_table(directory, f"table3_{model}_output_range",
+        sections.append(f"### Output range of {manipulator.name} (Tables 3-4)\n\n"
+                        + _report.write_table(directory, f"table3_{manipulator.name}_output_range",
                                               ["coordinate", "lower", "upper", "unit"], _report.output_range_table(manipulator)))
     for case in cases:
-        chain = "chain 0" if case.model == "3prs" else "the PRS chain"
+        chain = {"3prs": "chain 0", "ru-pus-prs": "the PRS chain"}.get(case.model, "all identified parameters")
         name = f"table5_{case.model}_{case.dof}dof_identified_parameters"
         sections.append(
             f"### Identified against true errors, {case.model}, {chain}, {case.dof}-DOF (Tables 5-6)\n\n"
             "Deviations from nominal, SI units. *true combined*: the true error plus the errors of "
-            "the eliminated parameters this one absorbs: what identification can recover.\n\n"
+            "the eliminated parameters this one absorbs (at the nominal geometry): what identification "
+            "can recover.\n\n"
             + _report.write_table(directory, name,
                                   ["parameter", "unit", "true", "true combined", "LS", "RE", "TSVD"],
                                   _report.identified_table(case, _chain_filter(case.model))))
     output_table = _report.write_table(directory, "table7_output_errors", _report.OUTPUT_ERROR_HEADER,
                                        _report.output_error_rows(cases))
     rules_table = _report.write_table(directory, "rules", _report.RULE_HEADER, _report.rule_rows(cases))
+    mc_table = ""
+    if mc_rows:
+        _report.write_table(directory, "monte_carlo", MONTE_CARLO_HEADER, mc_rows)
+        micro = lambda v: "-" if v is None else f"{v * 1e6:.4g}"  # noqa: E731  (None: no run converged)
+        summary_rows = [[key.split("/")[0], key.split("/")[1], s.name.upper() if s.name != "before" else "before",
+                         micro(s.median_m), micro(s.p90_m), micro(s.median_tilt_rad), micro(s.p90_tilt_rad),
+                         s.converged_trials, s.failed_trials]
+                        for key, summary in monte_carlo_summary.items() for s in summary]
+        mc_table = _report.write_table(directory, "monte_carlo_summary",
+                                       ["model", "dof", "method", "median max pos (um)", "p90 max pos (um)",
+                                        "median max tilt (urad)", "p90 max tilt (urad)", "converged", "failed"],
+                                       summary_rows)
 
     progress("drawing figures")
-    for model in MODELS:
-        model_cases = [c for c in cases if c.model == model]
-        _figures.error_against_parameter(model_cases, "re", os.path.join(directory, f"fig_{model}_error_vs_mu.png"))
-        _figures.error_against_parameter(model_cases, "tsvd", os.path.join(directory, f"fig_{model}_error_vs_k.png"))
-        _figures.iteration_histories(model_cases, os.path.join(directory, f"fig_{model}_iterations.png"))
-        _figures.singular_spectra(model_cases, os.path.join(directory, f"fig_{model}_singular_values.png"))
+    figures = []
+    for model in settings.models:
+        name = get_model(model).name
+        model_cases = [c for c in cases if c.model == name]
+        figures += _figures.study_figures(model_cases, [e for e in evidence if e.model == name][0], directory, settings)
 
-    monte_carlo_summary = {}
-    if settings.trials > 0:
-        rows = []
-        for model in MODELS:
-            manipulator = get_model(model)
-            targets = task_grid(manipulator, settings.points_for(model))
-            for dof in DOFS:
-                progress(f"{model}, {dof}-DOF: Monte Carlo over {settings.trials} trials "
-                         f"({jax.device_count()} device(s)), one vmapped call")
-                key = jax.random.fold_in(jax.random.PRNGKey(settings.seed + 1), dof * 1000 + len(model))
-                samples = monte_carlo(manipulator, dof, settings, settings.trials, key, targets)
-                summary = summarise(samples)
-                monte_carlo_summary[f"{model}/{dof}"] = summary
-                for values in summary:
-                    method = values.name
-                    rows.append([model, dof, method.upper() if method != "before" else "before",
-                                 f"{values.median_m * 1e6:.4g}", f"{values.p90_m * 1e6:.4g}",
-                                 values.failed_trials])
-        mc_table = _report.write_table(directory, "monte_carlo",
-                                       ["model", "dof", "method", "median max pos (um)", "p90 max pos (um)",
-                                        "failed trials"], rows)
+    findings = judge(evidence) if settings.trials > 0 else []
     elapsed = time.perf_counter() - start
-
     progress("writing report.md")
-    findings = [Finding(*f) for f in _report.findings(cases)]
-    lines = [
-        "# jaxcal reproduction of the reference study",
-        "",
-        "Parameter identification of a 3-PRS machine-tool module and a 2-DOF RU-PUS-PRS solar "
-        "tracker by LS, RE (ridge) and TSVD, under 6-DOF and 5-DOF measurement, on simulated "
-        "machines. All quantities in SI units unless a column says um or urad.",
-        "",
-        "## Settings",
-        "",
-        f"- identification poses per case: {settings.n_poses}, sampled uniformly over the output range",
-        f"- geometric errors: Gaussian, std {settings.length_error * 1e3:g} mm on lengths, "
-        f"{settings.angle_error * 1e3:g} mrad on angles, on every complete parameter",
-        f"- measurement noise: std {settings.position_std * 1e6:g} um, {settings.orientation_std:g} rad",
-        f"- evaluation targets: a grid of {', '.join(f'{n} per axis ({m})' for m, n in settings.evaluation_points)} over the output range",
-        f"- RE grid: {settings.ridge_grid_size} log-spaced mu in [1e-14, 1e2] (dimensionless); TSVD grid: every k",
-        f"- seed {settings.seed}; run time {elapsed:.0f} s",
-        "",
-        "## Findings of the reference study, checked",
-        "",
-        "| claim | here | evidence |",
-        "|---|---|---|",
-        *[f"| {claim} | **{verdict}** | {evidence} |" for claim, verdict, evidence in findings],
-        "",
-        "## Output errors before and after calibration (Tables 7-8)",
-        "",
-        "RE and TSVD with the parameter chosen by GCV; *grid optimum*: the grid value with the "
-        "smallest true maximum position error (known only in simulation).",
-        "",
-        output_table,
-        "",
-        "## Automatic choice of mu and k against the grid optimum",
-        "",
-        rules_table,
-        "",
-    ]
-    if settings.trials > 0:
-        lines += ["## Monte Carlo (beyond the paper)", "",
-                  f"{settings.trials} realisations of errors and noise per case, in one vmapped call; "
-                  "maximum position error after calibration (RE and TSVD by GCV).", "", mc_table, ""]
-    lines += ["## Figures", ""]
-    for model in MODELS:
-        lines += [f"### {model}", "",
-                  f"![error against mu](fig_{model}_error_vs_mu.png)",
-                  f"![error against k](fig_{model}_error_vs_k.png)",
-                  f"![iteration histories](fig_{model}_iterations.png)",
-                  f"![singular values](fig_{model}_singular_values.png)", ""]
-    lines += ["## Tables", "", *sections, ""]
-    write_atomic(os.path.join(directory, "report.md"), "\n".join(lines), force=True)
+    report = _report.report_text(settings, findings, output_table, rules_table, mc_table, figures, sections, elapsed)
+    write_atomic(os.path.join(directory, "report.md"), report, force=True)
 
     summary = {
         "seconds": elapsed,
@@ -171,6 +152,7 @@ def reproduce(directory: str, settings: StudySettings = StudySettings(), progres
         "cases": [
             {
                 "model": c.model, "dof": c.dof, "before": c.before.as_dict(),
+                "identified": c.problem.identified_names,
                 "status": {m: c.status(m) for m in ("ls", "re", "tsvd")},
                 "after": {m: c.results[m].errors.as_dict() for m in ("ls", "re", "tsvd")},
                 "parameters": {m: c.results[m].parameter for m in ("re", "tsvd")},
@@ -180,10 +162,12 @@ def reproduce(directory: str, settings: StudySettings = StudySettings(), progres
             }
             for c in cases
         ],
-        "findings": [f._asdict() for f in findings],
+        "findings": [dict(f._asdict(), share=f.share) for f in findings],
         "monte_carlo": {k: [s._asdict() for s in v] for k, v in monte_carlo_summary.items()},
     }
-    write_atomic(os.path.join(directory, "summary.json"), json.dumps(summary, indent=2, default=float) + "\n", force=True)
+    from .._io import json_text
+
+    write_atomic(os.path.join(directory, "summary.json"), json_text(summary), force=True)
     return Reproduction(cases, findings, monte_carlo_summary, elapsed, summary)
 
 
@@ -192,11 +176,14 @@ __all__ = [
     "MethodComparison",
     "MonteCarloSamples",
     "Reproduction",
+    "STUDY_MODELS",
     "StudyCase",
     "StudySettings",
     "compare_methods",
+    "judge",
     "monte_carlo",
     "reproduce",
     "run_case",
     "summarise",
+    "trial_keys",
 ]

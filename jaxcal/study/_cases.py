@@ -14,7 +14,7 @@ from .._identification import IdentificationResult, status_names
 from .._jacobian import identification_jacobian
 from .._kinematics import inverse_kinematics, sample_tasks, task_grid
 from .._measurement import Measurement
-from .._methods import DEFAULT_RULE, default_grid
+from .._methods import DEFAULT_RULE
 from .._parameters import AbstractParameters, parameter_names
 from .._problem import CalibrationProblem
 from .._simulation import perturb_parameters, simulate_measurements
@@ -22,8 +22,36 @@ from ._comparison import MethodComparison, compare_methods
 
 
 def case_key(seed: int, model: str):
-    """The PRNG key of a model's case: one real machine per model, measured under 6 and 5 DOF."""
+    """The PRNG key of a model's first realisation: one real machine per model and
+    realisation, measured under 6 and 5 DOF."""
     return jax.random.fold_in(jax.random.PRNGKey(seed), zlib.crc32(model.encode()))
+
+
+def trial_keys(seed: int, model: str, trials: int):
+    """(trials, 2) PRNG keys of a model's realisations; the first is :func:`case_key`'s."""
+    key = case_key(seed, model)
+    return jnp.stack([key] + [jax.random.fold_in(key, t) for t in range(1, trials)])
+
+
+def study_measurement(manipulator, dof: int, settings) -> Measurement:
+    """The measurement of a case: ``dof`` components at the model's measurement point, with the
+    settings' noise."""
+    return Measurement(
+        dof=dof, position_std=settings.position_std, orientation_std=settings.orientation_std,
+        tool_point=manipulator.measurement_point,
+    )
+
+
+def realisation(manipulator, measurement, settings, key):
+    """``(true parameters, data, ok)`` of the realisation ``key``: the real machine (the key's
+    errors, the same for every DOF) and its noisy measurements under ``measurement`` (the
+    poses and noise depend on the DOF). Jit- and vmap-compatible."""
+    error_key, data_key = jax.random.split(key)
+    true = perturb_parameters(manipulator.nominal_parameters(), error_key, settings.length_error, settings.angle_error)
+    data, ok = simulate_measurements(
+        manipulator, true, measurement, jax.random.fold_in(data_key, measurement.dof), settings.n_poses
+    )
+    return true, data, ok
 
 
 class MethodResult(eqx.Module):
@@ -66,30 +94,28 @@ class StudyCase(eqx.Module):
         return self.results[method].status
 
 
-def run_case(manipulator, dof: int, settings, progress=None) -> StudyCase:
-    """Simulate, identify (LS, RE and TSVD over their grids) and evaluate one case;
-    ``progress`` (a function of one message) hears of each stage."""
+def run_case(manipulator, dof: int, settings, progress=None, key=None, spectra: bool = True) -> StudyCase:
+    """Simulate, identify (LS, RE and TSVD over their grids) and evaluate one case: the
+    realisation ``key`` (the model's first, :func:`case_key`, by default); ``progress`` (a
+    function of one message) hears of each stage; ``spectra``: also the singular values of
+    the nominal model's Jacobian (for the figures)."""
     progress = progress or (lambda message: None)
-    measurement = Measurement(
-        dof=dof,
-        position_std=settings.position_std,
-        orientation_std=settings.orientation_std,
-        tool_point=manipulator.measurement_point,
-    )
-    error_key, data_key = jax.random.split(case_key(settings.seed, manipulator.name))
+    measurement = study_measurement(manipulator, dof, settings)
+    key = case_key(settings.seed, manipulator.name) if key is None else key
     nominal = manipulator.nominal_parameters()
-    true = perturb_parameters(nominal, error_key, settings.length_error, settings.angle_error)
-    data, ok = simulate_measurements(manipulator, true, measurement, jax.random.fold_in(data_key, dof), settings.n_poses)
+    true, data, ok = realisation(manipulator, measurement, settings, key)
     if not bool(ok):
         raise RuntimeError(f"{manipulator.name}: the simulated machine missed a pose")
-    targets = task_grid(manipulator, settings.points_for(manipulator.name))
+    targets = task_grid(manipulator, settings.points_for(manipulator))
     problem = CalibrationProblem(manipulator, measurement, data, "complete")
-    grids = {m: np.asarray(default_grid(m, problem.n_identified, settings.ridge_grid_size)) for m in ("re", "tsvd")}
+    stages = f" (first stage on {problem.n_identified}, then {len(problem.second_stage)})" if problem.second_stage else ""
     progress(
-        f"{manipulator.name}, {dof}-DOF: LS, RE over {grids['re'].size} mu and TSVD over "
-        f"{grids['tsvd'].size} k (each also on the holdout poses), one vmapped identification"
+        f"{manipulator.name}, {dof}-DOF: LS, RE over {settings.ridge_grid_size} mu and TSVD over every k"
+        f"{stages} (each also on the holdout poses), one vmapped identification"
     )
-    comparison = compare_methods(problem, true, targets, grids, max_iterations=settings.max_iterations)
+    comparison = compare_methods(
+        problem, true, targets, ridge_grid_size=settings.ridge_grid_size, max_iterations=settings.max_iterations
+    )
     results = {"ls": MethodResult("ls", None, comparison.least_squares, comparison.least_squares_errors)}
     for method in ("re", "tsvd"):
         grid = comparison.grids[method]
@@ -97,10 +123,13 @@ def run_case(manipulator, dof: int, settings, progress=None) -> StudyCase:
         identification, errors = grid.at(outcome.index)
         results[method] = MethodResult(method, outcome.value, identification, errors)
 
+    if not spectra:
+        return StudyCase(manipulator.name, dof, measurement, true, comparison.problem, targets, comparison, results,
+                         None, None)
     # Singular values of the identification Jacobian at the nominal geometry (complete set),
     # under this measurement and under 6-DOF measurement of the same poses.
     progress(f"{manipulator.name}, {dof}-DOF: singular value spectra")
-    tasks = sample_tasks(manipulator, jax.random.fold_in(data_key, 99), settings.n_poses)
+    tasks = sample_tasks(manipulator, jax.random.fold_in(key, 99), settings.n_poses)
     q = inverse_kinematics(manipulator, nominal, tasks).actuators
     six = Measurement(dof=6, tool_point=manipulator.measurement_point)
     jac6 = identification_jacobian(manipulator, nominal, q, six)
@@ -113,7 +142,7 @@ def run_case(manipulator, dof: int, settings, progress=None) -> StudyCase:
         dof=dof,
         measurement=measurement,
         true=true,
-        problem=problem,
+        problem=comparison.problem,
         targets=targets,
         comparison=comparison,
         results=results,

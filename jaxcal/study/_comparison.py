@@ -18,15 +18,10 @@ from .._batch import concatenate_problems, identify_batch, repeat_problem
 from .._evaluation import OutputErrorStatistics, output_error_statistics
 from .._identification import IdentificationResult
 from .._methods import RULES, default_grid, make_solver
-from .._parameter_choice import (
-    RuleCurves,
-    check_holdout,
-    pilot_rank,
-    rule_curves,
-    validation_errors,
-)
+from .._parameter_choice import RuleCurves, check_holdout, rule_curves, validation_errors
 from .._problem import CalibrationProblem
 from .._solvers import LeastSquares, TruncatedSVD, stack_solvers
+from .._stages import second_stage
 
 
 class RuleOutcome(NamedTuple):
@@ -44,7 +39,7 @@ class GridComparison(eqx.Module):
 
     **Fields:** `method`; `grid` (G,); `sweep` (the batched
     :class:`jaxcal.IdentificationResult`); `errors` (:class:`jaxcal.OutputErrorStatistics`,
-    (G,) each); `max_position_error` (G,) m, inf where the identification broke down;
+    (G,) each); `max_position_error` (G,) m, inf where the identification did not converge;
     `optimum` (the grid index of the smallest); `curves` (the SVD rules'
     :class:`jaxcal.RuleCurves`); `validation_error` (G,) of the holdout rule; `rules`
     (``{rule: RuleOutcome}``).
@@ -79,7 +74,9 @@ class MethodComparison(eqx.Module):
 
     **Fields:** `before` (the nominal model's :class:`jaxcal.OutputErrorStatistics`);
     `least_squares` and `least_squares_errors`; `pilot` (the TSVD identification the SVD rules
-    read); `grids` (``{method: GridComparison}`` for ``"re"`` and ``"tsvd"``).
+    read); `grids` (``{method: GridComparison}`` for ``"re"`` and ``"tsvd"``); `problem` (the
+    problem every method solved: the second stage's where there is one); `first_stage` (its
+    first stage, or None).
     """
 
     before: OutputErrorStatistics
@@ -87,6 +84,8 @@ class MethodComparison(eqx.Module):
     least_squares_errors: OutputErrorStatistics
     pilot: IdentificationResult
     grids: dict
+    problem: CalibrationProblem
+    first_stage: object = None
 
 
 def _pick(tree, index):
@@ -95,22 +94,26 @@ def _pick(tree, index):
 
 
 def compare_methods(
-    problem: CalibrationProblem, true_params, targets, grids=None, **options
+    problem: CalibrationProblem, true_params, targets, grids=None, ridge_grid_size: int = 64, **options
 ) -> MethodComparison:
     """LS, and RE and TSVD over their grids with every rule's choice, against the true output
     errors of ``true_params`` over ``targets`` (N, n_task); see the module docstring.
 
-    ``grids``: ``{"re": mus, "tsvd": ks}``, both default grids by default. Compiles two
-    programs: one batched identification and one batched evaluation.
+    ``grids``: ``{"re": mus, "tsvd": ks}``; by default :func:`jaxcal.default_grid` for the
+    problem the methods solve (the second stage's, where ``problem`` has one), with
+    ``ridge_grid_size`` values of mu. Compiles two programs
+    besides the stages: one batched identification and one batched evaluation.
     """
+    staged = second_stage(problem, **options)
+    problem = staged.problem
     if grids is None:
-        grids = {m: default_grid(m, problem.n_identified) for m in ("re", "tsvd")}
+        grids = {m: default_grid(m, problem.n_identified, ridge_grid_size) for m in ("re", "tsvd")}
     grids = {m: jnp.asarray(g) for m, g in grids.items()}
     train, validation = check_holdout(problem)
     held_out = problem.with_data(problem.data.masked(train))
     sizes = [int(g.size) for g in grids.values()]
     n_whole = 2 + sum(sizes)
-    solvers = [LeastSquares(), TruncatedSVD(pilot_rank(problem))]
+    solvers = [LeastSquares(), TruncatedSVD(problem.numerical_rank())]
     solvers += [make_solver(m, g) for m, g in grids.items()] * 2
     problems = concatenate_problems([repeat_problem(problem, n_whole), repeat_problem(held_out, sum(sizes))])
     batch = identify_batch(problems, stack_solvers(solvers), **options)
@@ -126,7 +129,9 @@ def compare_methods(
     for (method, grid), size in zip(grids.items(), sizes):
         swept = _pick(batch, slice(offset, offset + size))
         errors = _pick(statistics, slice(1 + offset, 1 + offset + size))
-        position = np.where(np.asarray(swept.diverged), np.inf, np.asarray(errors.max_position_error))
+        # Only a converged identification has an error to show: the parameters of a failed one
+        # (its best iterate) are not a result.
+        position = np.where(np.asarray(swept.converged), np.asarray(errors.max_position_error), np.inf)
         optimum = int(np.argmin(position))
         curves = jax.device_get(rule_curves(pilot, method, grid, problem.n_rows))
         validation_error = held_errors[offset - 2 : offset - 2 + size]
@@ -147,4 +152,6 @@ def compare_methods(
         least_squares_errors=_pick(statistics, 1),
         pilot=pilot,
         grids=reports,
+        problem=problem,
+        first_stage=staged.first_stage,
     )

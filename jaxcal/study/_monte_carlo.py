@@ -23,13 +23,13 @@ from jax.sharding import SingleDeviceSharding
 
 from .._batch import identify_batch, problem_batch
 from .._evaluation import OutputErrorStatistics, output_error_statistics
-from .._identifiability import resolve_identified
+from .._identifiability import resolve_identified, resolve_second_stage
 from .._identification import status_names
-from .._measurement import Measurement
 from .._methods import METHODS, default_grid, make_solver
-from .._parameter_choice import pilot_rank, rule_curves
-from .._simulation import perturb_parameters, simulate_measurements
+from .._parameter_choice import rule_curves
 from .._solvers import LeastSquares, TruncatedSVD, stack_solvers
+from .._stages import second_stage_batch
+from ._cases import realisation, study_measurement
 
 
 def _pad(keys):
@@ -67,20 +67,13 @@ def _on_devices(stage, shared: tuple, batched: tuple):
 
 
 @eqx.filter_jit
-def _simulate(manipulator, measurement, settings_tuple, keys):
-    n_poses, length_error, angle_error = settings_tuple
-
-    def one(key):
-        error_key, data_key = jax.random.split(key)
-        true = perturb_parameters(manipulator.nominal_parameters(), error_key, length_error, angle_error)
-        data, ok = simulate_measurements(manipulator, true, measurement, data_key, n_poses)
-        return true, data, ok
-
-    return jax.vmap(one)(keys)
+def _simulate(manipulator, measurement, settings, keys):
+    return jax.vmap(lambda key: realisation(manipulator, measurement, settings, key))(keys)
 
 
-def _problems_stage(manipulator, measurement, identified, data):
-    return problem_batch(manipulator, measurement, data, identified)
+def _problems_stage(manipulator, measurement, identified, second, iterations, data):
+    problems = problem_batch(manipulator, measurement, data, identified, second_stage=second)
+    return second_stage_batch(problems, max_iterations=iterations).problem
 
 
 @eqx.filter_jit
@@ -128,24 +121,24 @@ class MonteCarloSamples(eqx.Module):
         return self.status[method] == "converged"
 
 
-def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets, methods=tuple(METHODS)) -> MonteCarloSamples:
-    """Output errors over ``trials`` realisations of errors and noise, for each of
-    ``methods`` and before calibration (see the module docstring)."""
-    measurement = Measurement(
-        dof=dof,
-        position_std=settings.position_std,
-        orientation_std=settings.orientation_std,
-        tool_point=manipulator.measurement_point,
-    )
+def monte_carlo(manipulator, dof: int, settings, keys, targets, methods=tuple(METHODS)) -> MonteCarloSamples:
+    """Output errors over the realisations ``keys`` (T, 2) of errors and noise (see
+    :func:`realisation`), for each of ``methods`` and before calibration (see the module
+    docstring)."""
+    measurement = study_measurement(manipulator, dof, settings)
+    trials = int(keys.shape[0])
     identified = resolve_identified(manipulator, measurement, "complete")
-    keys = _pad(jax.random.split(key, trials))
+    second = resolve_second_stage(manipulator, measurement, "complete")
+    keys = _pad(keys)
     count = keys.shape[0]
-    settings_tuple = (settings.n_poses, settings.length_error, settings.angle_error)
-    true, data, ok = _on_devices(_simulate, (manipulator, measurement, settings_tuple), (keys,))
-    problems = _on_devices(_problems_stage, (manipulator, measurement, identified), (data,))
-    pilot_solvers = stack_solvers([TruncatedSVD(jnp.full(count, pilot_rank(problems)))])
+    true, data, ok = _on_devices(_simulate, (manipulator, measurement, settings), (keys,))
+    problems = _on_devices(
+        _problems_stage, (manipulator, measurement, identified, second, settings.max_iterations), (data,)
+    )
+    n_identified = len(second or identified)
+    pilot_solvers = stack_solvers([TruncatedSVD(problems.numerical_rank())])
     pilot = _on_devices(_identify_stage, (settings.max_iterations,), (problems, pilot_solvers))
-    grids = {m: default_grid(m, len(identified), settings.ridge_grid_size) for m in methods if m != "ls"}
+    grids = {m: default_grid(m, n_identified, settings.ridge_grid_size) for m in methods if m != "ls"}
     values = _on_devices(_gcv_values, (grids,), (problems, pilot)) if grids else {}
     # Every method's identification of every trial in one batch (method-major).
     solvers = stack_solvers(
@@ -176,32 +169,38 @@ def monte_carlo(manipulator, dof: int, settings, trials: int, key, targets, meth
 
 
 class MethodSummary(NamedTuple):
-    """Distribution of the maximum position error after calibration over the trials that
-    converged (m), and how many did not (whose errors are no result). ``name``: the method, or
-    ``"before"`` for the nominal model."""
+    """Distributions over the trials that converged: the maximum position error (m) and the
+    maximum tilt error (rad), median and 90th percentile; None where no trial converged (a
+    count, not a statistic). ``name``: the method, or ``"before"`` for the nominal model;
+    ``failed_trials``: the trials whose errors are no result."""
 
     name: str
-    median_m: float
-    p90_m: float
+    median_m: object
+    p90_m: object
+    median_tilt_rad: object
+    p90_tilt_rad: object
     converged_trials: int
     failed_trials: int
 
 
+def _median_p90(values):
+    if not values.size:
+        return None, None
+    return float(np.median(values)), float(np.percentile(values, 90))
+
+
 def summarise(samples: MonteCarloSamples) -> tuple:
     """A :class:`MethodSummary` before calibration and for each method: medians and 90th
-    percentiles over the trials that converged, never over failed ones (nan when none did)."""
+    percentiles over the trials that converged, never over failed ones."""
     summary = []
     everything = np.ones(samples.simulation_ok.shape, bool)
     for name, errors, ok in [("before", samples.before, everything)] + [
         (m, samples.errors[m], samples.converged(m)) for m in samples.methods
     ]:
-        values = np.asarray(errors.max_position_error)[ok & samples.simulation_ok]
-        finite = values[np.isfinite(values)]
+        position = np.asarray(errors.max_position_error)
+        tilt = np.asarray(errors.max_tilt_error)
+        good = ok & samples.simulation_ok & np.isfinite(position) & np.isfinite(tilt)
         summary.append(MethodSummary(
-            name,
-            float(np.median(finite)) if finite.size else float("nan"),
-            float(np.percentile(finite, 90)) if finite.size else float("nan"),
-            int(finite.size),
-            int(values.size - finite.size + np.sum(~ok)),
+            name, *_median_p90(position[good]), *_median_p90(tilt[good]), int(good.sum()), int((~good).sum()),
         ))
     return tuple(summary)

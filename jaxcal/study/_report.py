@@ -9,7 +9,6 @@ import numpy as np
 from .._io import write_atomic
 from .._methods import METHODS, RULES
 from .._parameters import flatten_parameters, parameter_names, parameter_units
-from ._cases import acceptable_range
 
 
 def write_table(directory: str, name: str, header: list, rows: list) -> str:
@@ -86,7 +85,8 @@ def output_error_rows(cases):
                 _g(result.parameter), "-" if method == "ls" else "gcv",
                 _g(float(before.max_position_error) * 1e6), _g(float(errors.max_position_error) * 1e6),
                 _g(float(before.mean_position_error) * 1e6), _g(float(errors.mean_position_error) * 1e6),
-                _g(float(before.max_orientation_error) * 1e6), _g(float(errors.max_orientation_error) * 1e6),
+                _g(float(before.max_tilt_error) * 1e6), _g(float(errors.max_tilt_error) * 1e6),
+                _g(float(before.max_spin_error) * 1e6), _g(float(errors.max_spin_error) * 1e6),
                 "-" if grid is None else _g(grid.optimum_value),
                 "-" if grid is None else _g(grid.optimum_error * 1e6),
             ])
@@ -96,7 +96,8 @@ def output_error_rows(cases):
 OUTPUT_ERROR_HEADER = [
     "model", "dof", "method", "status", "parameter", "rule",
     "max pos before (um)", "max pos after (um)", "mean pos before (um)", "mean pos after (um)",
-    "max ori before (urad)", "max ori after (urad)", "grid optimum", "optimum max pos (um)",
+    "max tilt before (urad)", "max tilt after (urad)", "max spin before (urad)", "max spin after (urad)",
+    "grid optimum", "optimum max pos (um)",
 ]
 
 
@@ -107,9 +108,11 @@ def rule_rows(cases):
             grid = case.comparison.grids[method]
             for rule in RULES:
                 choice = grid.rules[rule]
+                failed = not np.isfinite(choice.error)  # the chosen value's identification did not converge
                 rows.append([case.model, case.dof, method.upper(), rule, _g(choice.value),
-                             _g(choice.error * 1e6), _g(grid.optimum_value), _g(grid.optimum_error * 1e6),
-                             _g(choice.ratio, 3)])
+                             "did not converge" if failed else _g(choice.error * 1e6),
+                             _g(grid.optimum_value), _g(grid.optimum_error * 1e6),
+                             "-" if failed else _g(choice.ratio, 3)])
     return rows
 
 
@@ -117,56 +120,72 @@ RULE_HEADER = ["model", "dof", "method", "rule", "chosen", "max pos (um)", "grid
                "optimum max pos (um)", "ratio to optimum"]
 
 
-def findings(cases) -> list:
-    """The reference study's findings, each checked against this run: (claim, verdict, evidence)."""
-    by = {(c.model, c.dof): c for c in cases}
-    out = []
+def _cell(text: str) -> str:
+    return text.replace("|", "/").replace("\n", " ")
 
-    def error(case, method):
-        return float(case.results[method].errors.max_position_error)
 
-    def cut(case, method):
-        return 1.0 - error(case, method) / float(case.before.max_position_error)
-
-    for model in sorted({c.model for c in cases}):
-        six, five = by.get((model, 6)), by.get((model, 5))
-        if six:
-            ok = six.status("ls") == "converged" and cut(six, "ls") >= 0.9
-            out.append((f"{model}: LS works with 6-DOF measurement", "holds" if ok else "does not hold",
-                        f"LS {six.status('ls')}, max position error cut by {cut(six, 'ls') * 100:.1f} %"))
-        if five:
-            ls = five.results["ls"].errors
-            best = min(error(five, m) for m in ("re", "tsvd"))
-            worse_orientation = float(ls.max_orientation_error) > float(five.before.max_orientation_error)
-            failed = five.status("ls") != "converged" or worse_orientation or error(five, "ls") > 2.0 * best
-            out.append((f"{model}: LS fails (diverges) with 5-DOF measurement",
-                        "holds" if failed else "does not hold",
-                        f"LS {five.status('ls')} (condition number at the start "
-                        f"{float(five.results['ls'].identification.initial.condition_number):.2g}); "
-                        f"max orientation error {float(five.before.max_orientation_error) * 1e3:.3g} mrad "
-                        f"before, {float(ls.max_orientation_error) * 1e3:.3g} mrad after; max position error "
-                        f"{error(five, 'ls') * 1e6:.3g} um against {best * 1e6:.3g} um for the "
-                        "better of RE and TSVD"))
-        both = [c for c in (six, five) if c]
-        ok = all(c.status(m) == "converged" and cut(c, m) >= 0.9 for c in both for m in ("re", "tsvd"))
-        evidence = "; ".join(f"{c.dof}-DOF: RE {cut(c, 're') * 100:.1f} %, TSVD {cut(c, 'tsvd') * 100:.1f} %" for c in both)
-        out.append((f"{model}: RE and TSVD work with 6- and 5-DOF measurement", "holds" if ok else "does not hold",
-                    "max position error cut by " + evidence))
-    tsvd_best = [c for c in cases if error(c, "tsvd")
-                 <= min(error(c, m) for m in ("ls", "re") if c.status(m) == "converged" or m == "re")]
-    out.append(("TSVD gives the smallest output error in many cases",
-                "holds" if len(tsvd_best) >= len(cases) / 2 else "does not hold",
-                f"TSVD smallest (with GCV choosing k and mu) in {len(tsvd_best)} of {len(cases)} cases: "
-                + ", ".join(f"{c.model} {c.dof}-DOF" for c in tsvd_best)))
-    widths = []
-    for c in cases:
-        re_range, tsvd_range = acceptable_range(c, "re"), acceptable_range(c, "tsvd")
-        widths.append(f"{c.model} {c.dof}-DOF: mu over {re_range.decades:.1f} decades "
-                      f"({re_range.count}/{re_range.of} grid values), k in [{tsvd_range.lowest}, "
-                      f"{tsvd_range.highest}] ({tsvd_range.count}/{tsvd_range.of})")
-    out.append(("TSVD's parameter has a wide acceptable range; RE's must be found by trial and error",
-                "see evidence", "values within 1.5x of the grid optimum: " + "; ".join(widths)
-                + ". GCV, which needs no trial and error, is within "
-                + ", ".join(f"{c.comparison.grids['re'].rules['gcv'].ratio:.2f}x" for c in cases)
-                + " of the RE optimum"))
-    return out
+def report_text(settings, findings, output_table, rules_table, mc_table, figures, sections, elapsed) -> str:
+    """The text of ``report.md``."""
+    models = ", ".join(settings.models)
+    lines = [
+        "# jaxcal reproduction of the reference study",
+        "",
+        f"Parameter identification of {models} by LS, RE (ridge) and TSVD, under 6-DOF and 5-DOF "
+        "measurement, on simulated machines. All quantities in SI units unless a column says um or urad. "
+        "Errors are reported as users see them: position (of the measured point), tilt (the angle between "
+        "the achieved and the commanded tool axis, the platform normal) and spin (the rotation about it, "
+        "which 5-DOF measurement does not see and which neither a spindle nor a solar panel needs).",
+        "",
+        "## Settings",
+        "",
+        f"- identification poses per case: {settings.n_poses}, sampled uniformly over the output range",
+        f"- geometric errors: Gaussian, std {settings.length_error * 1e3:g} mm on lengths, "
+        f"{settings.angle_error * 1e3:g} mrad on angles, on every complete parameter",
+        f"- measurement noise: std {settings.position_std * 1e6:g} um, {settings.orientation_std:g} rad",
+        f"- evaluation targets: a regular grid over the output range ({', '.join(f'{n} per axis for {m}' for m, n in settings.evaluation_points)})",
+        f"- RE grid: {settings.ridge_grid_size} log-spaced mu in [1e-14, 1e2] (dimensionless); TSVD grid: every k",
+        f"- findings judged over {settings.trials} realisations of errors and noise per case (the Monte Carlo; "
+        f"the first is the tables' realisation); the acceptable ranges over the whole grids of "
+        f"{settings.range_trials} of them",
+        f"- seed {settings.seed}; run time {elapsed:.0f} s",
+        "",
+        "## Findings of the reference study, checked",
+        "",
+        "Each claim is checked in every realisation; the verdict comes from the 95 % Wilson interval of the "
+        "share of realisations in which it held (holds: the interval lies above one half; does not hold: below; "
+        "mixed: it straddles it). Failed identifications are counted, never averaged.",
+        "",
+        "| claim | verdict | held in | judged on | evidence | caveat |",
+        "|---|---|---|---|---|---|",
+        *[f"| {_cell(f.claim)} | **{f.verdict}** | {f.share} | {_cell(f.judged_on)} | {_cell(f.evidence)} | "
+          f"{_cell(f.caveat) or '-'} |" for f in findings],
+        "",
+    ]
+    if mc_table:
+        lines += ["## Monte Carlo", "",
+                  f"{settings.trials} realisations per case; maximum position and tilt errors after calibration over "
+                  "the output range, median and 90th percentile over the runs that converged (RE and TSVD by GCV; "
+                  "'-' where none did); "
+                  "every run is in `monte_carlo.csv` (status, iterations, parameter, position, tilt and spin).",
+                  "", mc_table, ""]
+    lines += [
+        "## Output errors before and after calibration (Tables 7-8), the tables' realisation",
+        "",
+        "RE and TSVD with the parameter chosen by GCV; *grid optimum*: the grid value with the smallest true "
+        "maximum position error (known only in simulation). Where a model's nominal geometry hides parameters "
+        "that a real machine shows (the tracker: its RU axes meet exactly), the identification runs in two "
+        "stages (jaxcal.second_stage): the methods' numbers are those of the second.",
+        "",
+        output_table,
+        "",
+        "## Automatic choice of mu and k against the grid optimum",
+        "",
+        rules_table,
+        "",
+        "## Figures",
+        "",
+    ]
+    for number, (name, caption) in enumerate(figures, start=1):
+        lines += [f"![{name}]({name})", "", f"*Figure {number}.* {caption}", ""]
+    lines += ["## Tables", "", *sections, ""]
+    return "\n".join(lines)

@@ -1,0 +1,80 @@
+"""Identification in two stages, where the nominal geometry hides what a real machine shows.
+
+A design can be a special point of its parameterisation. The tracker's three RU axes meet
+exactly in the U centre, so at the nominal geometry the chain is a spherical joint: the axis
+directions have no effect, and the column tilt has the effect of a shift of its foot point.
+The identification Jacobian there has rank 29; on a real machine (axes that miss each other
+by 0.1 mm) the same parameters give rank 35. A set chosen at the nominal geometry then leaves,
+even with exact data, micrometres of error that no solver can remove; a set chosen at a
+generic geometry cannot be identified from the nominal start (its Jacobian is singular
+there, and least squares breaks down).
+
+So, where a problem has a ``second_stage`` set (:func:`jaxcal.resolve_second_stage`):
+
+1. **first stage**: from the start, the set the start can see (the nominal base set), by TSVD
+   at its numerical rank there (the pilot identification of the parameter-choice rules): it
+   moves the model to a generic geometry near the real machine;
+2. **second stage**: the problem is built again at that result with the larger set (the
+   generic base set that keeps the first), the same reference (what regularisation pulls
+   towards) and data, and the requested method runs on it.
+
+The second stage's problem is an ordinary :class:`jaxcal.CalibrationProblem`: its rules,
+identification, uncertainty and batches are those of any problem. Models whose nominal
+geometry hides nothing (the 3-PRS, the hexapod) have no second stage.
+"""
+
+from typing import NamedTuple
+
+import equinox as eqx
+
+from ._batch import identify_batch
+from ._identification import IdentificationResult, identify
+from ._parameters import AbstractParameters
+from ._problem import CalibrationProblem
+from ._solvers import TruncatedSVD
+
+
+class Staged(NamedTuple):
+    """A problem ready for the requested identification: ``problem`` (the second stage's, or
+    the given one when it has none) and ``first_stage`` (its first-stage
+    :class:`jaxcal.IdentificationResult`, or None)."""
+
+    problem: CalibrationProblem
+    first_stage: object
+
+
+def refined_problem(problem: CalibrationProblem, params: AbstractParameters) -> CalibrationProblem:
+    """The second stage's problem: ``problem``'s data, measurement and reference, its
+    ``second_stage`` set identified, starting at ``params``. Vmaps over problems and params."""
+    return CalibrationProblem(
+        problem.manipulator, problem.measurement, problem.data, problem.second_stage,
+        start=params, reference=problem.reference, second_stage=(),
+    )
+
+
+def first_stage_solver(problem: CalibrationProblem) -> TruncatedSVD:
+    """TSVD at the problem's numerical rank at its start (a batch of them for a batch)."""
+    return TruncatedSVD(problem.numerical_rank())
+
+
+def second_stage(problem: CalibrationProblem, **options) -> Staged:
+    """Run the first stage of ``problem`` and build its second (see the module docstring);
+    ``options`` go to :func:`jaxcal.identify`. A problem without a second stage is returned
+    as it is."""
+    if not problem.second_stage:
+        return Staged(problem, None)
+    first = identify(problem, first_stage_solver(problem), **options)
+    return Staged(refined_problem(problem, first.params), first)
+
+
+@eqx.filter_jit
+def _refined_batch(problems, params):
+    return eqx.filter_vmap(refined_problem)(problems, params)
+
+
+def second_stage_batch(problems: CalibrationProblem, **options) -> Staged:
+    """:func:`second_stage` for a batch of problems (leading axis B), in two compiled calls."""
+    if not problems.second_stage:
+        return Staged(problems, None)
+    first: IdentificationResult = identify_batch(problems, first_stage_solver(problems), **options)
+    return Staged(_refined_batch(problems, first.params), first)

@@ -1,0 +1,105 @@
+"""Consistency: from exact data with errors on every parameter, calibration recovers the outputs.
+
+Errors of the default size (0.1 mm, 1 mrad std) on every parameter of the model, 40 poses
+measured without noise, and the calibrated model's outputs compared with the true machine's
+over the output range (a 5 x 5 grid of targets): below 1e-9 m and 1e-9 rad, on every model,
+for several seeds. Under 5-DOF measurement the spin about the tool axis cannot be seen; the
+position and the tool-axis direction (tilt) are what 5-DOF can see, and those are recovered.
+Also: the warning that 5-DOF least squares on the tracker leaves directions free, for every
+seed (it does not depend on the draw: it is the rank at the start).
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import MODEL_NAMES
+
+import jaxcal
+
+N_POSES = 40
+SEEDS = range(5)
+
+
+def _exact_case(name, dof, seed):
+    manipulator = jaxcal.get_model(name)
+    true = jaxcal.perturb_parameters(manipulator.nominal_parameters(), jax.random.PRNGKey(seed))
+    measurement = jaxcal.Measurement(dof=dof, tool_point=manipulator.measurement_point)
+    data, ok = jaxcal.simulate_measurements(
+        manipulator, true, measurement, jax.random.PRNGKey(seed + 1000), N_POSES, noise=False
+    )
+    assert bool(ok)
+    return jaxcal.CalibrationProblem(manipulator, measurement, data), true
+
+
+def _errors_after(problem, params, true):
+    targets = jaxcal.task_grid(problem.manipulator, 5)
+    errors = jaxcal.output_errors(problem.manipulator, params, true, targets)
+    assert bool(jnp.all(errors.ok))
+    return errors
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_exact_six_dof_data_is_recovered_by_least_squares(name, seed):
+    problem, true = _exact_case(name, 6, seed)
+    result = jaxcal.calibrate(problem, method="ls")
+    assert bool(result.identification.converged)
+    errors = _errors_after(problem, result.params, true)
+    assert float(jnp.max(errors.position_error)) < 1e-9
+    assert float(jnp.max(errors.orientation_error)) < 1e-9
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_exact_five_dof_data_is_recovered_where_five_dof_can_see(name, seed):
+    # TSVD at the numerical rank: every direction the data sees, none it does not.
+    problem, true = _exact_case(name, 5, seed)
+    staged = jaxcal.second_stage(problem)
+    rank = int(staged.problem.numerical_rank())
+    result = jaxcal.calibrate(problem, method="tsvd", parameter=rank)
+    assert bool(result.identification.converged)
+    errors = _errors_after(problem, result.params, true)
+    assert float(jnp.max(errors.position_error)) < 1e-9
+    assert float(jnp.max(errors.tilt_error)) < 1e-9
+
+
+def test_the_tracker_identifies_more_parameters_off_its_nominal_geometry():
+    # At the nominal geometry the three RU axes meet in the U centre, and 29 combinations are
+    # seen; at a generic geometry 35 (see jaxcal/_stages.py). The second stage works on 35.
+    problem, _ = _exact_case("ru-pus-prs", 6, 0)
+    assert problem.n_identified == 29 and len(problem.second_stage) == 35
+    assert set(problem.identified) <= set(problem.second_stage)
+    staged = jaxcal.second_stage(problem)
+    assert staged.first_stage is not None and bool(staged.first_stage.converged)
+    assert staged.problem.n_identified == 35 and int(staged.problem.numerical_rank()) == 35
+    three_prs, _ = _exact_case("3prs", 6, 0)
+    assert three_prs.second_stage == ()  # nothing hidden at its nominal geometry
+    assert jaxcal.second_stage(three_prs).first_stage is None
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_five_dof_least_squares_on_the_tracker_warns_of_what_it_cannot_see(seed):
+    manipulator = jaxcal.get_model("ru-pus-prs")
+    true = jaxcal.perturb_parameters(manipulator.nominal_parameters(), jax.random.PRNGKey(seed))
+    measurement = jaxcal.Measurement(dof=5, tool_point=manipulator.measurement_point)
+    data, _ = jaxcal.simulate_measurements(manipulator, true, measurement, jax.random.PRNGKey(seed + 50), N_POSES)
+    result = jaxcal.calibrate(jaxcal.CalibrationProblem(manipulator, measurement, data), method="ls")
+    rank_warnings = [w for w in result.warnings if "cannot be seen" in w]
+    assert len(rank_warnings) == 1
+    assert "5-DOF" in rank_warnings[0] and "least squares leaves them free" in rank_warnings[0]
+    # The same file under 6-DOF: full rank, nothing to warn about.
+    six = jaxcal.Measurement(dof=6, tool_point=manipulator.measurement_point)
+    data6, _ = jaxcal.simulate_measurements(manipulator, true, six, jax.random.PRNGKey(seed + 50), N_POSES)
+    result6 = jaxcal.calibrate(jaxcal.CalibrationProblem(manipulator, six, data6), method="ls")
+    assert not [w for w in result6.warnings if "cannot be seen" in w]
+
+
+def test_unseen_directions_name_the_combination_that_has_their_effect():
+    problem, _ = _exact_case("ru-pus-prs", 5, 0)
+    staged = jaxcal.second_stage(problem).problem
+    unseen = jaxcal.unseen_directions(staged)
+    assert len(unseen) == staged.n_identified - int(staged.numerical_rank()) >= 1
+    assert all("(" in item and ")" in item for item in unseen)
+    assert jaxcal.unseen_directions(_exact_case("3prs", 6, 0)[0]) == []
+    np.testing.assert_equal(len(unseen), len(set(unseen)))
