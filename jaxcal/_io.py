@@ -111,6 +111,76 @@ def check_output_path(path: str, force: bool = False) -> None:
         raise JaxcalInputError(f"cannot write {path}: permission denied")
 
 
+def check_output_directory(path: str, force: bool = False) -> None:
+    """Refuse, before any computation, an output directory that cannot be written: a file, a
+    missing or unwritable parent, or a directory that is not empty without ``force`` (with
+    ``force`` it is replaced as a whole: see :func:`replace_directory`)."""
+    path = os.fspath(path)
+    if os.path.lexists(path) and not os.path.isdir(path):
+        raise JaxcalInputError(f"cannot write the directory {path}: it is a file")
+    if os.path.isdir(path) and os.listdir(path) and not force:
+        raise JaxcalInputError(f"{path} is not empty; pass --force to replace it (and everything in it)")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise JaxcalInputError(f"cannot write {path}: no directory {parent}")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise JaxcalInputError(f"cannot write {path}: the directory {parent} is not writable")
+
+
+def staging_directory(path: str) -> str:
+    """A new empty directory beside ``path`` to write a whole output directory into, then
+    move into place with :func:`replace_directory`; removed if the run is interrupted."""
+    parent = os.path.dirname(os.path.abspath(os.fspath(path)))
+    try:
+        staging = tempfile.mkdtemp(dir=parent, prefix=".jaxcal-")
+    except OSError as error:
+        raise JaxcalInputError(f"cannot write {path}: {error.strerror}") from None
+    _PARTIAL_OUTPUT.add(staging)
+    return staging
+
+
+def replace_directory(staging: str, path: str) -> None:
+    """Move the directory ``staging`` to ``path``, replacing what was there as a whole (no
+    file of an earlier run stays beside the new ones)."""
+    import shutil
+
+    path = os.fspath(path)
+    previous = None
+    if os.path.lexists(path):
+        previous = tempfile.mkdtemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".jaxcal-")
+        os.rename(path, os.path.join(previous, "old"))
+    try:
+        os.rename(staging, path)
+    except OSError:
+        if previous is not None:
+            os.rename(os.path.join(previous, "old"), path)
+        raise
+    finally:
+        if previous is not None:
+            shutil.rmtree(previous, ignore_errors=True)
+    _PARTIAL_OUTPUT.discard(staging)
+
+
+# Temporary files and directories being written: what an interrupted run removes.
+_PARTIAL_OUTPUT = set()
+
+
+def discard_partial_output() -> None:
+    """Remove the temporary files (and directories) of writes still in progress: what the
+    ``jaxcal`` command does when it is interrupted, so no partial output stays behind."""
+    import shutil
+
+    for path in list(_PARTIAL_OUTPUT):
+        if os.path.isdir(path):
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+        _PARTIAL_OUTPUT.discard(path)
+
+
 def write_atomic(path: str, content, force: bool = False) -> None:
     """Write ``content`` (str, as UTF-8, or bytes) to ``path`` through a temporary file and a
     rename (see the module docstring for modes). Refuses to replace an existing file unless
@@ -123,16 +193,19 @@ def write_atomic(path: str, content, force: bool = False) -> None:
         handle, temporary = tempfile.mkstemp(dir=directory, prefix=".jaxcal-", suffix=".tmp")
     except OSError as error:
         raise JaxcalInputError(f"cannot write {path}: {error.strerror}") from None
+    _PARTIAL_OUTPUT.add(temporary)
     try:
         data = content.encode("utf-8") if isinstance(content, str) else bytes(content)
         with os.fdopen(handle, "wb") as stream:
             stream.write(data)
             os.fchmod(stream.fileno(), mode)
         os.replace(temporary, path)
-    except BaseException:
+    except OSError as error:  # a full disk, a file system gone read-only, ...
+        raise JaxcalInputError(f"cannot write {path}: {error.strerror or error}") from None
+    finally:
         if os.path.exists(temporary):
             os.unlink(temporary)
-        raise
+        _PARTIAL_OUTPUT.discard(temporary)
 
 
 def _json_safe(value, where: str, non_finite: list):
@@ -173,6 +246,8 @@ def _read_text(path: str) -> str:
         raise JaxcalInputError(f"cannot read {path}: it is a directory") from None
     except OSError as error:
         raise JaxcalInputError(f"cannot read {path}: {error.strerror}") from None
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise JaxcalInputError(f"{path}: the file is UTF-16 (it starts with a UTF-16 byte-order mark); save it as UTF-8")
     try:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError as error:
@@ -468,6 +543,19 @@ def _load_json(path: str):
         return json.loads(text)
     except json.JSONDecodeError as error:
         raise JaxcalInputError(f"{path} is not valid JSON: {error}") from None
+    except (ValueError, RecursionError) as error:  # an integer of over 4300 digits, deep nesting
+        raise JaxcalInputError(f"{path} is not a JSON file jaxcal reads: {error}") from None
+
+
+def _finite_number(value) -> bool:
+    """A JSON number that is finite as a float: not ``true`` (Python's bool is an int), not an
+    integer too large for a float."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def read_parameters(path: str, manipulator):
@@ -490,8 +578,10 @@ def read_parameters(path: str, manipulator):
     if not isinstance(values, dict):
         raise JaxcalInputError(f"{path}: 'parameters' must be an object of name: value")
     for name, value in values.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise JaxcalInputError(f"{path}: parameter {name!r} = {value!r} is not a finite number")
+        if not _finite_number(value):
+            shown = json.dumps(value) if isinstance(value, (bool, type(None))) else repr(value)
+            shown = shown if len(shown) <= 40 else shown[:37] + "..."
+            raise JaxcalInputError(f"{path}: parameter {name!r} = {shown} is not a finite number")
     try:
         return parameters_from_dict(values, manipulator.nominal_parameters())
     except JaxcalInputError as error:

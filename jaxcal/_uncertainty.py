@@ -73,11 +73,13 @@ def parameter_uncertainty(
     variance = float(identification.final_residual_norm) ** 2 / max(dof, 1.0)
     gain = np.where(s > 0, f / np.where(s > 0, s, 1.0), 0.0)
     scale = np.asarray(problem.column_scale)
-    covariance = variance * (vt.T * gain**2) @ vt / np.outer(scale, scale)
-    se = np.sqrt(np.maximum(np.diag(covariance), 0.0))
-    names = tuple(problem.identified_names)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    # A diverged identification has infinite singular values and residuals: the covariance is
+    # then not finite, which the result says (null in JSON), without NumPy's warnings.
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        covariance = variance * (vt.T * gain**2) @ vt / np.outer(scale, scale)
+        se = np.sqrt(np.maximum(np.diag(covariance), 0.0))
         corr = covariance / np.outer(se, se)
+    names = tuple(problem.identified_names)
     pairs = [
         Correlation(names[a], names[b], float(corr[a, b]))
         for a in range(len(names))

@@ -1,21 +1,38 @@
 """The ``jaxcal`` command line: it parses, calls the public API and prints, nothing more.
 
-All quantities in SI units (m, rad); ``--json`` prints JSON. Exit status (one contract, kept
-in :func:`main`): 0 success; 1 a computation that failed (forward kinematics did not
-converge, an identification did not converge, targets that cannot be reached); 2 bad input
-(arguments, files, paths); 130 interrupted (Ctrl-C); 70 an internal error (a bug: the
-traceback is shown, with a line asking to report it).
+All quantities in SI units (m, rad); ``--json`` prints JSON.
+
+Exit status, one contract for every command, kept in :func:`main` (the README's "Exit
+status" section says the same):
+
+- 0: success.
+- 1: a computation on valid input failed: forward kinematics or an identification did not
+  converge, targets cannot be reached (``evaluate``: any target; ``compensate``: every target;
+  the count is given and no statistic of a failed target is printed as a number).
+- 2: bad input: arguments, files, paths (every output path is checked before computing).
+- 130: interrupted (Ctrl-C): one line on stderr, no partial output file.
+- 141: stdout closed by its reader (``jaxcal ... | head``): the command stops quietly, as
+  programs killed by SIGPIPE do (128 + 13).
+- 70: an internal error (a bug in jaxcal): the traceback is shown, with a line asking to
+  report it.
+
+A message is one line on stderr, ``jaxcal COMMAND: error|failed: ...``; NumPy's
+``RuntimeWarning`` s (overflow, invalid value) are not shown: a result that is not finite says
+so in its own diagnostics.
 """
 
 import argparse
 import os
+import signal
 import sys
+import traceback
+import warnings
 
 from .._errors import IdentificationError, JaxcalInputError
 from . import _calibration_commands, _model_commands, _study_commands
 from ._common import ComputationFailed
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 70, 130
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 70, 130, 141
 
 _EPILOG = "Units: lengths in m, angles in rad; orientation angles (alpha, beta, gamma) are the " \
     "intrinsic x-y'-z'' sequence, R = Rx(alpha) Ry(beta) Rz(gamma)."
@@ -102,6 +119,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="reproduction", help="output directory (reproduction)")
     p.add_argument("--quick", action="store_true", help="a small run (tests, a first look)")
     p.add_argument("--trials", type=int, default=0, help="Monte Carlo trials (0: none)")
+    p.add_argument("--force", action="store_true",
+                   help="replace a non-empty output directory (an earlier run) as a whole")
     return parser
 
 
@@ -126,11 +145,42 @@ def _configure_process() -> None:
     jaxcal.configure(compilation_cache=os.environ.get("JAXCAL_CACHE_DIR") or None)
 
 
+_NOT_INSTALLED = object()
+
+
+def _interrupted(command: str) -> None:
+    from .._io import discard_partial_output
+
+    discard_partial_output()
+    sys.stderr.write(f"jaxcal {command}: interrupted; nothing was written\n")
+    sys.stderr.flush()
+
+
+def _exit_on_sigint(command: str):
+    """A SIGINT handler that ends the process at once with status 130. A ``KeyboardInterrupt``
+    is not enough: JAX's garbage-collection callback swallows one raised inside it ("Exception
+    ignored in _xla_gc_callback"), the run then goes on and writes its output, and an interrupt
+    during an XLA compilation left the interpreter crashing at exit (SIGSEGV, LLVM abort)."""
+
+    def handler(signum, frame):
+        _interrupted(command)
+        os._exit(EXIT_INTERRUPTED)
+
+    return handler
+
+
 def main(argv=None) -> int:
+    """Run ``jaxcal ARGV`` and return its exit status (see the module docstring)."""
     args = build_parser().parse_args(argv)
     try:
-        _configure_process()
-        _COMMANDS[args.command](args)
+        previous = signal.signal(signal.SIGINT, _exit_on_sigint(args.command))
+    except ValueError:  # not the main thread: Ctrl-C stays a KeyboardInterrupt
+        previous = _NOT_INSTALLED
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            _configure_process()
+            _COMMANDS[args.command](args)
     except JaxcalInputError as error:
         print(f"jaxcal {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -138,8 +188,22 @@ def main(argv=None) -> int:
         print(f"jaxcal {args.command}: failed: {error}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:
-        print(f"jaxcal {args.command}: interrupted; nothing was written", file=sys.stderr)
+        _interrupted(args.command)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # stdout closed by the reader (``| head``): stop quietly
+        try:  # no second error when Python flushes stdout at exit
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError, AttributeError):
+            pass
+        return EXIT_BROKEN_PIPE
+    except Exception:  # noqa: BLE001 - a bug: shown, with the line asking to report it
+        traceback.print_exc()
+        print(f"jaxcal {args.command}: internal error (a bug in jaxcal); please report it with the "
+              "command line and the traceback above", file=sys.stderr)
+        return EXIT_INTERNAL
+    finally:
+        if previous is not _NOT_INSTALLED:
+            signal.signal(signal.SIGINT, previous)
     return EXIT_OK
 
 

@@ -67,7 +67,12 @@ def calibrate(args) -> None:
         )
     if args.method == "ls" and args.param != "auto":
         raise JaxcalInputError("--param does not apply to --method ls")
-    parameter = args.param if args.param == "auto" else parse_floats(args.param, "--param")[0]
+    parameter = args.param
+    if parameter != "auto":
+        values = parse_floats(args.param, "--param")
+        if len(values) != 1:
+            raise JaxcalInputError(f"--param takes 'auto' or one number, got {args.param!r}")
+        parameter = values[0]
     problem = jaxcal.CalibrationProblem(manipulator, measurement, file.data, identified)
     result = jaxcal.calibrate(problem, args.method, parameter, args.rule, max_iterations=args.max_iterations)
     uncertainty = jaxcal.parameter_uncertainty(problem, result.identification)
@@ -111,6 +116,9 @@ def evaluate(args) -> None:
     }
     lines = [f"output errors of {manipulator.name} over {targets.shape[0]} targets of the output range:"]
     for label, errors in (("before", before), ("after", after)):
+        if int(errors.n_failed):  # statistics over the rest would read as if they covered all
+            lines.append(f"  {label:<6} {int(errors.n_failed)} of {targets.shape[0]} targets not reached: no statistics")
+            continue
         lines.append(
             f"  {label:<6} position max {float(errors.max_position_error) * 1e6:9.3f} um, mean "
             f"{float(errors.mean_position_error) * 1e6:9.3f} um; orientation max "
@@ -118,6 +126,11 @@ def evaluate(args) -> None:
             f"{float(errors.mean_orientation_error) * 1e6:9.3f} urad"
         )
     emit(args, payload, "\n".join(lines))
+    failed = [f"{int(e.n_failed)} of {targets.shape[0]} targets not reached {label} calibration"
+              for label, e in (("before", before), ("after", after)) if int(e.n_failed)]
+    if failed:
+        raise ComputationFailed("; ".join(failed) + " (inverse kinematics of the model or forward "
+                                "kinematics of the truth failed: check both parameter files)")
 
 
 def compensate(args) -> None:
@@ -134,6 +147,11 @@ def compensate(args) -> None:
     ik = jaxcal.inverse_kinematics(manipulator, params, jnp.asarray(targets))
     reachable = np.asarray(ik.converged & ik.within_stroke)
     in_range = np.asarray(jaxcal.within_output_range(manipulator, jnp.asarray(targets)))
+    if not reachable.any():
+        raise ComputationFailed(
+            f"none of the {targets.shape[0]} targets of {args.targets} is in the workspace of the calibrated "
+            f"model (inverse kinematics failed or left the stroke); {args.out} was not written"
+        )
     text = commands_csv(manipulator, targets, ik, in_range, {"parameters": args.params, "targets": args.targets})
     write_atomic(args.out, text, args.force)
     payload = {

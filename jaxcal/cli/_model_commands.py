@@ -43,6 +43,11 @@ def params(args) -> None:
     }
     lines = [f"nominal parameters of {manipulator.name} ({len(names)}):"]
     lines += [f"  {n:<36} {values[n]: .9f} {u}" for n, u in zip(names, units)]
+    lines.append("stroke (m):")
+    lines += [f"  {n:<36} [{lo:g}, {hi:g}]" for n, (lo, hi) in zip(manipulator.actuator_names, manipulator.stroke)]
+    lines.append("output range:")
+    lines += [f"  {name:<36} [{lo:g}, {hi:g}] {unit}" for name, unit, (lo, hi)
+              in zip(manipulator.task_names, manipulator.task_units, manipulator.output_range)]
     emit(args, payload, "\n".join(lines))
 
 
@@ -111,8 +116,15 @@ def identifiability(args) -> None:
         f"  rank {report.rank} of {report.n_params} parameters"
         f" (singular values below {args.rtol:g} x the largest count as zero)",
         f"  condition number of the identifiable set: {report.condition_number:.4g}",
-        "  unidentifiable:",
     ]
+    if report.limited_by_rows:
+        lines.append(
+            f"  {args.poses} poses x {len(measurement.component_names)} components = {report.n_rows} rows, "
+            f"fewer than the {report.n_params} parameters: the rows cap the rank at {report.n_rows}; "
+            "use more poses for the model's own rank"
+        )
+    lines.append("  singular values: " + " ".join(f"{float(v):.4g}" for v in report.singular_values))
+    lines.append("  unidentifiable:")
     for item in report.unidentifiable:
         if item.absorbed_by:
             terms = " ".join(f"{c:+.6g} {n}" for n, c in item.absorbed_by.items())

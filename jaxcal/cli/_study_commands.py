@@ -1,5 +1,6 @@
 """``jaxcal reproduce``: the reference study."""
 
+import shutil
 import sys
 
 from .._errors import JaxcalInputError
@@ -9,17 +10,26 @@ from ._common import emit
 def reproduce(args) -> None:
     import time
 
+    from .._io import check_output_directory, replace_directory, staging_directory
     from ..study import StudySettings, reproduce
 
     if args.trials < 0:
         raise JaxcalInputError(f"--trials must be >= 0, got {args.trials}")
+    check_output_directory(args.out, args.force)
     settings = StudySettings.quick(args.trials) if args.quick else StudySettings(trials=args.trials)
     start = time.perf_counter()
 
     def progress(message):
         print(f"[{time.perf_counter() - start:6.1f} s] {message}", file=sys.stderr, flush=True)
 
-    result = reproduce(args.out, settings, progress)
+    # The whole run is written beside --out and moved into place at the end: an interrupted or
+    # failed run leaves nothing, and --force replaces an earlier run with no stale file of it.
+    staging = staging_directory(args.out)
+    try:
+        result = reproduce(staging, settings, progress)
+        replace_directory(staging, args.out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     lines = [f"reproduced the study in {result.seconds:.0f} s; wrote {args.out}/report.md", ""]
     for finding in result.findings:
         lines.append(f"- {finding.claim}: {finding.verdict}")
