@@ -172,10 +172,12 @@ def _exit_on_sigint(command: str):
 def main(argv=None) -> int:
     """Run ``jaxcal ARGV`` and return its exit status (see the module docstring)."""
     args = build_parser().parse_args(argv)
+    previous = _NOT_INSTALLED
     try:
-        previous = signal.signal(signal.SIGINT, _exit_on_sigint(args.command))
+        if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # a background job ignores it
+            previous = signal.signal(signal.SIGINT, _exit_on_sigint(args.command))
     except ValueError:  # not the main thread: Ctrl-C stays a KeyboardInterrupt
-        previous = _NOT_INSTALLED
+        pass
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)

@@ -17,6 +17,7 @@ def emit(args, payload: dict, text: str) -> None:
         sys.stdout.write(json_text(payload))
     else:
         print(text)
+    sys.stdout.flush()  # a closed pipe (``| head``) shows here, where main() handles it
 
 
 def model(args):
