@@ -10,11 +10,11 @@ import sys
 import time
 
 import pytest
+from conftest import run_cli as run
 
 import jaxcal
 import jaxcal.cli
 import jaxcal.study
-from conftest import run_cli as run
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -55,7 +55,8 @@ def _with_truth(files, tmp_path, name, value, raw=None):
 
 
 def test_the_exit_codes_are_documented_in_one_place_and_match_the_cli():
-    readme = open(os.path.join(ROOT, "README.md")).read()
+    with open(os.path.join(ROOT, "README.md")) as handle:
+        readme = handle.read()
     section = readme.split("### Exit status", 1)[1].split("\n#", 1)[0]
     documented = {int(m) for m in re.findall(r"^\| (\d+) \|", section, re.MULTILINE)}
     cli = jaxcal.cli
@@ -228,7 +229,8 @@ def test_every_output_path_is_checked_before_computing(capsys, monkeypatch, no_c
 def _fake_study(written):
     def fake(directory, settings, progress):
         for name, text in written.items():
-            (open(os.path.join(directory, name), "w")).write(text)
+            with open(os.path.join(directory, name), "w") as handle:
+                handle.write(text)
         return jaxcal.study.Reproduction([], [], {}, 0.0, {"fake": True})
 
     return fake
@@ -243,7 +245,7 @@ def test_reproduce_with_force_replaces_the_earlier_run_as_a_whole(capsys, monkey
     code, _, err = run(capsys, "reproduce", "--quick", "--out", run_dir)
     _clean_failure(code, "", err, 2, "is not empty; pass --force")
     assert sorted(os.listdir(run_dir)) == ["monte_carlo.csv", "report.md"]
-    code, out, err = run(capsys, "reproduce", "--quick", "--out", run_dir, "--force")
+    code, _, err = run(capsys, "reproduce", "--quick", "--out", run_dir, "--force")
     assert code == 0, err
     assert os.listdir(run_dir) == ["report.md"] and (run_dir / "report.md").read_text() == "the new report"
     assert os.listdir(tmp_path) == ["reproduction"]  # no staging directory left beside it
@@ -255,7 +257,8 @@ def test_an_interrupted_reproduce_leaves_the_earlier_run_and_nothing_else(capsys
     (run_dir / "report.md").write_text("the earlier report")
 
     def interrupted(directory, settings, progress):
-        open(os.path.join(directory, "table7_output_errors.csv"), "w").write("half a run")
+        with open(os.path.join(directory, "table7_output_errors.csv"), "w") as handle:
+            handle.write("half a run")
         raise KeyboardInterrupt
 
     monkeypatch.setattr(jaxcal.study, "reproduce", interrupted)
@@ -419,7 +422,8 @@ def test_identifiability_prints_the_singular_values(capsys):
 
 
 def test_the_readme_says_what_the_text_output_shows():
-    readme = open(os.path.join(ROOT, "README.md")).read()
+    with open(os.path.join(ROOT, "README.md")) as handle:
+        readme = handle.read()
     assert "| `jaxcal params --model M` | the nominal geometric parameters, names and units, stroke and output range |" in readme
     assert "singular values, condition number |" in readme
 
