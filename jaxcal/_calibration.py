@@ -83,13 +83,23 @@ def _combination(item) -> str:
     return f"{item.name} (= " + " ".join(f"{c:+.3g} {n}" for n, c in terms) + more + ")"
 
 
+def _listed(items, at_most: int = 6) -> str:
+    shown = "; ".join(items[:at_most])
+    return shown + (f"; and {len(items) - at_most} more" if len(items) > at_most else "")
+
+
 def unseen_directions(problem: CalibrationProblem) -> list:
     """The identified parameters the problem's data cannot tell apart from others at its
     start, each with the combination that has its effect: ``["name (= c name ...)", ...]``;
     empty when the first linearisation has full rank."""
-    if int(problem.numerical_rank()) >= problem.n_identified:
+    jacobian = np.asarray(problem.initial.jacobian)
+    rank = int(problem.numerical_rank())
+    finite = np.all(np.isfinite(jacobian)) and np.isfinite(float(problem.initial.residual_norm))
+    if not finite or rank == 0:  # no rank to speak of (overflow): the identification's status says it
         return []
-    report = identifiability(problem.initial.jacobian, problem.identified_names)
+    if rank >= problem.n_identified:
+        return []
+    report = identifiability(jacobian, problem.identified_names)
     return [_combination(item) for item in report.unidentifiable]
 
 
@@ -108,7 +118,7 @@ def calibration_warnings(problem, method, choice, first_stage) -> tuple:
         warnings.append(
             f"the {problem.n_identified} identified parameters have rank {rank} at the start under "
             f"{measurement.dof}-DOF measurement ({', '.join(measurement.component_names)}): "
-            f"{problem.n_identified - rank} direction(s) cannot be seen, {'; '.join(unseen)}; {fate}"
+            f"{problem.n_identified - rank} direction(s) cannot be seen, {_listed(unseen)}; {fate}"
         )
     if choice is not None and choice.gap_ratio is not None and choice.gap_ratio < CLEAR_GAP:
         s = np.asarray(choice.pilot.final.singular_values)
