@@ -2,7 +2,8 @@
 
 Geometry (nominal, in the style of a Sprint Z3 head; all lengths in m, angles in rad). Base
 frame: origin on the axis of the machine, z up, at the height where the actuator inputs are
-zero. Three vertical rails at azimuths 0, 120 and 240 degrees, at ``base_radius`` from the axis.
+zero. Three vertical rails at azimuths ``0``, ``rail_spacing`` and ``2 rail_spacing`` (0, 120
+and 240 degrees by default), at ``base_radius`` from the axis.
 Chain ``i``: a slider moves along rail ``i`` (prismatic joint P, the actuator); a revolute joint
 R on the slider, its axis tangential (horizontal, perpendicular to the radial plane); a link of
 length ``link_length`` hanging down from the revolute axis to a spherical joint S on the
@@ -81,6 +82,9 @@ class ThreePRS(AbstractManipulator):
     - `base_radius`: rail distance from the machine axis, m (0.25).
     - `platform_radius`: spherical-joint distance from the platform centre, m (0.15).
     - `link_length`: m (0.40).
+    - `rail_spacing`: azimuth between consecutive rails, rad (2 pi / 3: rails at 0, 120 and
+      240 deg). Another value keeps the layout mirror-symmetric about rail 1 (``pi / 2`` is a
+      T: rails at 0, 90 and 180 deg); the design studies (:mod:`jaxcal.design`) vary it.
     - `stroke`: per actuator ``(lower, upper)``, m.
     - `output_range`: ``(lower, upper)`` of z (m), alpha and beta (rad).
     """
@@ -96,6 +100,7 @@ class ThreePRS(AbstractManipulator):
     base_radius: float = 0.25
     platform_radius: float = 0.15
     link_length: float = 0.40
+    rail_spacing: float = 2.0 * math.pi / 3.0
     stroke: tuple = ((0.0, 0.30),) * 3
     output_range: tuple = (
         (-0.26, -0.20),
@@ -105,18 +110,20 @@ class ThreePRS(AbstractManipulator):
 
     @property
     def chain_azimuths(self):
-        return np.deg2rad([0.0, 120.0, 240.0])
+        """(3,) azimuth of each rail, rad: ``0, rail_spacing, 2 rail_spacing``."""
+        # jnp, so that the design studies can differentiate with respect to the spacing.
+        return jnp.arange(3.0) * self.rail_spacing
 
     def nominal_parameters(self) -> ThreePRSParameters:
         az = self.chain_azimuths
-        radial = np.stack([np.cos(az), np.sin(az), np.zeros(3)], axis=-1)
+        radial = jnp.stack([jnp.cos(az), jnp.sin(az), jnp.zeros(3)], axis=-1)
         return ThreePRSParameters(
             actuator_offset=jnp.zeros(3),
             link_length=jnp.full(3, self.link_length),
-            base_point=jnp.asarray(self.base_radius * radial),
+            base_point=self.base_radius * radial,
             rail_tilt=jnp.zeros((3, 2)),
-            revolute_axis=jnp.asarray(np.stack([az + np.pi / 2, np.zeros(3)], axis=-1)),
-            platform_joint=jnp.asarray(self.platform_radius * radial),
+            revolute_axis=jnp.stack([az + jnp.pi / 2, jnp.zeros(3)], axis=-1),
+            platform_joint=self.platform_radius * radial,
         )
 
     def constraint(self, configuration, actuators, params: ThreePRSParameters):
@@ -154,7 +161,9 @@ class ThreePRS(AbstractManipulator):
         in three planes through the machine axis at 120 degrees. Summing the three plane
         conditions gives ``R[0, 1] = R[1, 0]``, that is
         ``tan(gamma) = -sin(alpha) sin(beta) / (cos(alpha) + cos(beta))``; then x and y follow
-        linearly and each actuator input from its link length.
+        linearly and each actuator input from its link length. With another ``rail_spacing``
+        that gamma is only close (the rest follows from it as before): a starting point for
+        :func:`jaxcal.inverse_kinematics`, which then solves the loops exactly.
         """
         z, alpha, beta = task[0], task[1], task[2]
         gamma = jnp.arctan2(-jnp.sin(alpha) * jnp.sin(beta), jnp.cos(alpha) + jnp.cos(beta))
@@ -163,9 +172,11 @@ class ThreePRS(AbstractManipulator):
         radial = jnp.stack([jnp.cos(az), jnp.sin(az), jnp.zeros(3)], axis=-1)
         tangential = jnp.stack([-jnp.sin(az), jnp.cos(az), jnp.zeros(3)], axis=-1)
         joints = self.platform_radius * radial @ rotation.T  # rows: R @ c_i
-        # Plane conditions (p + R c_i) . t_i = 0; the tangential rows satisfy A^T A = 1.5 I.
+        # Plane conditions (p + R c_i) . t_i = 0, solved for x, y in the least-squares sense
+        # (exactly: the tangential rows satisfy A^T A = 1.5 I at 120 degrees).
         rhs = -jnp.sum(joints * tangential, axis=-1)
-        xy = (tangential[:, :2].T @ rhs) / 1.5
+        rows = tangential[:, :2]
+        xy = jnp.linalg.solve(rows.T @ rows, rows.T @ rhs)
         position = jnp.stack([xy[0], xy[1], z])
         centres = position + joints
         horizontal = jnp.linalg.norm(centres[:, :2] - self.base_radius * radial[:, :2], axis=-1)

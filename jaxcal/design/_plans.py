@@ -1,0 +1,240 @@
+"""Measurement plans optimised by gradient in continuous task space, with optax.
+
+A plan of N poses is parameterised by unconstrained variables ``u`` (N, n_task) through a
+sigmoid onto the output range,
+
+    tasks = lower + (upper - lower) * sigmoid(u),
+
+so that every iterate lies inside it, whatever the step. The stroke and the working mode are
+not boxes in task space; they are handled by a penalty and a check:
+
+- the loss adds ``STROKE_PENALTY * sum(violation^2)``, the squared distance (m) of each
+  actuator command outside the stroke (zero inside), and a step whose loss is not finite (a
+  pose the kinematics do not reach) is not taken;
+- every iterate is checked (inverse kinematics converged inside the stroke, in the working
+  mode, and forward kinematics converged from those commands): the best *feasible* iterate of
+  each start is what it returns. The random starts are checked too, and an output range with
+  unreachable poses is refused before anything runs, so no plan returned is infeasible. (On
+  the built-in models the whole output range lies inside the stroke and the working mode, so
+  the penalty stays zero and the check only confirms it.)
+
+The method: Adam (Kingma & Ba 2015; ``optax.adam``) with a cosine-decaying step size, on the
+loss of :class:`jaxcal.design.Criterion` (the logarithm of the criterion), from K random plans
+at once (``jax.vmap`` over the starts inside one ``lax.scan`` over the steps: one compiled
+call). Why Adam and not a quasi-Newton method (``optax.lbfgs``): (i) Adam's per-coordinate
+normalisation makes one step size (in logits) fit every criterion and every model, where the
+raw gradients differ by orders of magnitude; (ii) the observability indices O2-O4 are built on
+the extreme singular values, which are not differentiable where two of them cross, and the
+predicted error on a maximum over the targets: a line search and curvature pairs break down on
+such kinks, Adam's averaged steps do not; (iii) a fixed number of steps vmaps over the starts
+without the while loops of a line search, which under ``vmap`` all run as long as the slowest.
+The cosine decay settles the iterate at the end. Each start keeps the best feasible iterate it
+met, so a step that made things worse costs nothing.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from .._errors import JaxcalError, JaxcalInputError
+from .._kinematics import inverse_kinematics, sample_tasks
+from ._design_problem import DesignProblem, weighted_plan_jacobian
+from ._indices import CRITERIA, check_criterion, plan_indices
+
+#: Weight of the squared stroke violation (m^2) in the loss.
+STROKE_PENALTY = 1e6
+#: Default step size of Adam (in the logits ``u``) at the start of the cosine decay.
+LEARNING_RATE = 0.1
+#: The step size decays to this fraction of its start.
+FINAL_LEARNING_RATE_FRACTION = 0.02
+
+
+def tasks_from_logits(manipulator, logits):
+    """The plan (..., N, n_task) of the unconstrained variables ``logits``: a sigmoid onto the
+    output range."""
+    lower, upper = manipulator.output_range_bounds
+    return lower + (upper - lower) * jax.nn.sigmoid(logits)
+
+
+def logits_from_tasks(manipulator, tasks):
+    """The inverse of :func:`tasks_from_logits` (tasks strictly inside the output range; those
+    on a limit are moved 1e-9 of the range inside)."""
+    lower, upper = manipulator.output_range_bounds
+    fraction = jnp.clip((jnp.asarray(tasks) - lower) / (upper - lower), 1e-9, 1.0 - 1e-9)
+    return jnp.log(fraction) - jnp.log1p(-fraction)
+
+
+def plan_feasibility(manipulator, params, tasks):
+    """``(ok (N,), stroke_violation (N,))``: whether each pose of ``tasks`` (N, n_task) is
+    reached (inverse kinematics of ``params`` converged inside the stroke, in the working mode),
+    and the squared distance (m^2) of its actuator commands outside the stroke."""
+    ik = inverse_kinematics(manipulator, params, tasks)
+    lower, upper = manipulator.stroke_bounds
+    outside = jnp.maximum(lower - ik.actuators, 0.0) + jnp.maximum(ik.actuators - upper, 0.0)
+    return ik.converged & ik.within_stroke, jnp.sum(outside**2, axis=-1)
+
+
+def random_plans(manipulator, key, starts: int, n_poses: int):
+    """``starts`` plans of ``n_poses`` poses drawn uniformly over the output range (what
+    ``jaxcal simulate`` does), (starts, n_poses, n_task)."""
+    return jax.vmap(lambda k: sample_tasks(manipulator, k, n_poses))(jax.random.split(key, starts))
+
+
+def check_plan_size(problem: DesignProblem, n_poses) -> int:
+    """``n_poses`` as an int, or a clear error when its rows cannot determine the identified
+    parameters (the message names the minimum)."""
+    if isinstance(n_poses, bool) or not isinstance(n_poses, (int, np.integer)):
+        raise JaxcalInputError(f"the number of poses must be a whole number, got {n_poses!r}")
+    minimum = problem.minimum_poses
+    if n_poses < minimum:
+        dof = problem.measurement.dof
+        raise JaxcalInputError(
+            f"a plan of {n_poses} poses gives {n_poses * dof} measured rows ({dof}-DOF), fewer than the "
+            f"{problem.n_identified} identified parameters of {problem.manipulator.name}: at least "
+            f"{minimum} poses are needed"
+        )
+    return int(n_poses)
+
+
+def _loss_and_feasible(problem, criterion, logits):
+    tasks = tasks_from_logits(problem.manipulator, logits)
+    ok, violation = plan_feasibility(problem.manipulator, problem.params, tasks)
+    loss = CRITERIA[criterion].loss(plan_indices(problem, tasks)) + STROKE_PENALTY * jnp.sum(violation)
+    return loss, jnp.all(ok)
+
+
+class PlanOptimisation(eqx.Module):
+    """Result of :func:`optimise_plan` (K starts, N poses).
+
+    **Fields:**
+
+    - `criterion`: its name (static).
+    - `tasks`: (N, n_task) the optimised plan: the best feasible plan over all starts and
+      steps (m, rad).
+    - `value`: its criterion value.
+    - `start_tasks`: (K, N, n_task) the random starting plans.
+    - `start_values`: (K,) their criterion values.
+    - `plans`: (K, N, n_task) the best feasible iterate of each start; `values`: (K,) theirs.
+    - `history`: (steps + 1, K) the criterion value of every start at every step (NaN where a
+      step was not feasible).
+    - `best_start`: which start gave ``tasks``.
+    """
+
+    criterion: str = eqx.field(static=True)
+    tasks: jax.Array
+    value: jax.Array
+    start_tasks: jax.Array
+    start_values: jax.Array
+    plans: jax.Array
+    values: jax.Array
+    history: jax.Array
+    best_start: jax.Array
+
+    @property
+    def higher_is_better(self) -> bool:
+        return CRITERIA[self.criterion].higher_is_better
+
+    @property
+    def random_best(self):
+        """The best criterion value among the K random starting plans."""
+        return jnp.max(self.start_values) if self.higher_is_better else jnp.min(self.start_values)
+
+    @property
+    def random_median(self):
+        """The median criterion value of the K random starting plans: a typical random plan."""
+        return jnp.median(self.start_values)
+
+
+@eqx.filter_jit
+def _optimise(problem, criterion, start_logits, steps, learning_rate):
+    schedule = optax.cosine_decay_schedule(learning_rate, max(steps, 1), FINAL_LEARNING_RATE_FRACTION)
+    optimiser = optax.adam(schedule)
+    value_and_grad = jax.vmap(jax.value_and_grad(lambda u: _loss_and_feasible(problem, criterion, u), has_aux=True))
+    (loss0, ok0), _ = value_and_grad(start_logits)
+
+    def step(carry, _):
+        logits, state, best_logits, best_loss = carry
+        (loss, ok), grad = value_and_grad(logits)
+        usable = jnp.isfinite(loss) & jnp.all(jnp.isfinite(grad), axis=(-2, -1))
+        grad = jnp.where(usable[:, None, None], grad, 0.0)
+        updates, state = optimiser.update(grad, state, logits)
+        moved = optax.apply_updates(logits, updates)
+        # The loss at ``logits`` is known here: keep the best feasible iterate seen.
+        better = ok & usable & (loss < best_loss)
+        best_logits = jnp.where(better[:, None, None], logits, best_logits)
+        best_loss = jnp.where(better, loss, best_loss)
+        return (moved, state, best_logits, best_loss), jnp.where(ok & usable, loss, jnp.nan)
+
+    init = (start_logits, optimiser.init(start_logits), start_logits, jnp.where(ok0, loss0, jnp.inf))
+    (logits, _, best_logits, best_loss), losses = jax.lax.scan(step, init, None, length=steps)
+    # The last iterate is checked too.
+    (loss, ok), _ = value_and_grad(logits)
+    better = ok & jnp.isfinite(loss) & (loss < best_loss)
+    best_logits = jnp.where(better[:, None, None], logits, best_logits)
+    losses = jnp.concatenate([losses, jnp.where(ok, loss, jnp.nan)[None]])
+    plans = tasks_from_logits(problem.manipulator, best_logits)
+    values = jax.vmap(lambda t: CRITERIA[criterion].pick(plan_indices(problem, t)))(plans)
+    return plans, values, losses, ok0
+
+
+def _history_values(criterion, losses):
+    """Criterion values from losses (the inverse of :attr:`Criterion.loss`)."""
+    if criterion == "d":
+        return -losses
+    return jnp.exp(-losses) if CRITERIA[criterion].higher_is_better else jnp.exp(losses)
+
+
+def optimise_plan(
+    problem: DesignProblem,
+    n_poses: int,
+    criterion: str = "d",
+    steps: int = 200,
+    starts: int = 8,
+    key=None,
+    learning_rate: float = LEARNING_RATE,
+    start_tasks=None,
+) -> PlanOptimisation:
+    """Optimise a plan of ``n_poses`` poses for ``criterion`` (see the module docstring).
+
+    **Arguments:**
+
+    - `problem`: a :class:`jaxcal.design.DesignProblem`.
+    - `n_poses`: N; at least ``problem.minimum_poses``.
+    - `criterion`: a name of :data:`jaxcal.design.CRITERIA` (``"d"``).
+    - `steps`: Adam steps (200); `starts`: K random starts (8), all in one compiled call.
+    - `key`: a ``jax.random`` key for the random starts (``PRNGKey(0)``).
+    - `learning_rate`: Adam's initial step size in the logits (0.1), decayed by a cosine.
+    - `start_tasks`: (K, N, n_task) starting plans instead of random ones.
+
+    Raises :class:`jaxcal.JaxcalInputError` for bad arguments and :class:`jaxcal.JaxcalError`
+    when a starting plan is not feasible.
+    """
+    check_criterion(criterion)
+    n_poses = check_plan_size(problem, n_poses)
+    for name, value in (("steps", steps), ("starts", starts)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < (0 if name == "steps" else 1):
+            raise JaxcalInputError(f"{name} must be a whole number >= {0 if name == 'steps' else 1}, got {value!r}")
+    if not (isinstance(learning_rate, (int, float)) and learning_rate > 0):
+        raise JaxcalInputError(f"learning_rate must be a positive number, got {learning_rate!r}")
+    if start_tasks is None:
+        start_tasks = random_plans(problem.manipulator, jax.random.PRNGKey(0) if key is None else key, starts, n_poses)
+    start_tasks = jnp.asarray(start_tasks, dtype=jnp.float64)
+    n_task = len(problem.manipulator.task_components)
+    if start_tasks.ndim != 3 or start_tasks.shape[1:] != (n_poses, n_task):
+        raise JaxcalInputError(f"start_tasks must have shape (K, {n_poses}, {n_task}), got {tuple(start_tasks.shape)}")
+    logits = logits_from_tasks(problem.manipulator, start_tasks)
+    plans, values, losses, start_ok = _optimise(problem, criterion, logits, int(steps), float(learning_rate))
+    if not bool(jnp.all(start_ok)):
+        raise JaxcalError(
+            f"some random starting plan of {problem.manipulator.name} has a pose outside the stroke or the "
+            "working mode: its output range is not entirely reachable"
+        )
+    start_values = jax.vmap(lambda t: CRITERIA[criterion].pick(plan_indices(problem, t)))(tasks_from_logits(problem.manipulator, logits))
+    higher = CRITERIA[criterion].higher_is_better
+    best = jnp.argmax(values) if higher else jnp.argmin(values)
+    return PlanOptimisation(
+        criterion, plans[best], values[best], start_tasks, start_values, plans, values,
+        _history_values(criterion, losses), best,
+    )
