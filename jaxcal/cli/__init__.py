@@ -12,7 +12,7 @@ import os
 import sys
 
 from .._errors import IdentificationError, JaxcalInputError
-from . import _calibration_commands, _model_commands, _study_commands
+from . import _calibration_commands, _design_commands, _model_commands, _study_commands
 from ._common import ComputationFailed
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 70, 130
@@ -57,8 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rtol", type=float, default=1e-8, help="relative singular-value tolerance (1e-8)")
     p = command("simulate", "simulate measurements of a real machine (nominal + random errors)")
     model_option(p)
-    p.add_argument("--dof", type=int, choices=(6, 5, 3), default=6, help="measured DOF (6)")
-    p.add_argument("--poses", type=int, default=50, help="number of poses (50)")
+    p.add_argument("--dof", type=int, choices=(6, 5, 3), help="measured DOF (6, or the plan's)")
+    p.add_argument("--poses", type=int, help="number of random poses (50)")
+    p.add_argument("--plan", help="plan CSV of jaxcal design poses: measure at its poses instead")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed (0)")
     p.add_argument("--out", required=True, help="measurement CSV to write")
     p.add_argument("--truth", required=True, help="JSON file for the true parameters")
@@ -98,6 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="commands CSV to write")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
 
+    _design_commands.add_parsers(command, model_option)
+
     p = command("reproduce", "reproduce the reference study: tables, figures and report.md")
     p.add_argument("--out", default="reproduction", help="output directory (reproduction)")
     p.add_argument("--quick", action="store_true", help="a small run (tests, a first look)")
@@ -110,11 +113,12 @@ _COMMANDS = {
     "params": _model_commands.params,
     "fk": _model_commands.fk,
     "identifiability": _model_commands.identifiability,
-    "simulate": _calibration_commands.simulate,
+    "simulate": _design_commands.simulate,
     "calibrate": _calibration_commands.calibrate,
     "evaluate": _calibration_commands.evaluate,
     "compensate": _calibration_commands.compensate,
     "reproduce": _study_commands.reproduce,
+    "design": _design_commands.design,
 }
 
 

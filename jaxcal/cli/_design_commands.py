@@ -1,0 +1,253 @@
+"""``jaxcal design poses`` and ``jaxcal simulate --plan``: design
+studies (:mod:`jaxcal.design`) on the command line."""
+
+import os
+
+from .._errors import JaxcalInputError
+from ._common import ComputationFailed, emit, model
+
+#: Plan sizes of the random plans the Monte Carlo of ``--validate`` compares with, as
+#: multiples of the optimised plan's N.
+VALIDATION_MULTIPLES = (1.0, 1.5, 2.0, 3.0)
+
+
+def add_parsers(command, model_option) -> None:
+    """Register ``design`` (with its subcommands) through the parser's ``command`` helper."""
+    from ..design import CRITERIA
+
+    p = command("design", "design studies: measurement plans and structure dimensions by gradient")
+    sub = p.add_subparsers(dest="design_command", required=True, metavar="STUDY")
+    poses = sub.add_parser(
+        "poses", help="optimise a measurement plan of N poses for an index (optax, K starts)",
+        description="Optimise a measurement plan of N poses in the output range for a criterion, "
+        "from K random starts, and compare it with random plans of the same size.",
+    )
+    poses.add_argument("--json", action="store_true", help="print JSON on stdout")
+    model_option(poses)
+    poses.add_argument("--dof", type=int, choices=(6, 5, 3), default=6, help="measured DOF (6)")
+    poses.add_argument("--poses", type=int, required=True, help="N, poses in the plan")
+    poses.add_argument("--criterion", default="d", help=f"one of {', '.join(CRITERIA)} (d)")
+    poses.add_argument("--steps", type=int, default=200, help="optimiser steps (200)")
+    poses.add_argument("--starts", type=int, default=8, help="random starts K (8)")
+    poses.add_argument("--seed", type=int, default=0, help="PRNG seed of the starts and the Monte Carlo (0)")
+    poses.add_argument("--validate", type=int, default=0, metavar="T",
+                       help="Monte Carlo of T >= 50 calibrations with the plan and with random plans (0: none)")
+    poses.add_argument("--out", required=True, help="plan CSV to write")
+    poses.add_argument("--force", action="store_true", help="overwrite an existing output file")
+
+
+def _criterion(name):
+    from ..design import CRITERIA
+
+    if name not in CRITERIA:
+        raise JaxcalInputError(f"unknown criterion {name!r}; known criteria: {', '.join(CRITERIA)}")
+    return CRITERIA[name]
+
+
+def _check_plan_size(manipulator, dof, n_poses) -> None:
+    """Refuse a plan too small for the identified set before anything is compiled."""
+    from .._identifiability import resolve_identified
+    from .._measurement import Measurement
+
+    n = len(resolve_identified(manipulator, Measurement(dof=dof), "measured"))
+    minimum = -(-n // dof)
+    if n_poses < minimum:
+        raise JaxcalInputError(
+            f"--poses {n_poses} gives {n_poses * dof} measured rows ({dof}-DOF), fewer than the {n} "
+            f"parameters {manipulator.name} identifies: at least {minimum} poses are needed"
+        )
+
+
+def design_poses(args) -> None:
+    import jax
+    import numpy as np
+
+    from .. import design
+    from .._io import check_output_path
+    from .._kinematics import inverse_kinematics
+
+    manipulator = model(args)
+    criterion = _criterion(args.criterion)
+    check_output_path(args.out, args.force)
+    for option, least in (("steps", 0), ("starts", 1)):
+        if getattr(args, option) < least:
+            raise JaxcalInputError(f"--{option} must be at least {least}, got {getattr(args, option)}")
+    if args.validate and args.validate < 50:
+        raise JaxcalInputError(f"--validate takes T >= 50 trials, got {args.validate}")
+    _check_plan_size(manipulator, args.dof, args.poses)
+    problem = design.design_problem(manipulator, dof=args.dof)
+    optimisation_key, validation_key = jax.random.split(jax.random.PRNGKey(args.seed))
+    result = design.optimise_plan(problem, args.poses, args.criterion, args.steps, args.starts, optimisation_key)
+    ik = inverse_kinematics(manipulator, manipulator.nominal_parameters(), result.tasks)
+    if not bool(np.all(np.asarray(ik.converged & ik.within_stroke))):
+        raise ComputationFailed("the optimised plan has a pose the nominal inverse kinematics does not reach")
+    optimised = design.plan_indices(problem, result.tasks)
+    random_index = design.plan_indices(problem, result.start_tasks[0])
+    payload = {
+        "model": manipulator.name,
+        "dof": args.dof,
+        "poses": args.poses,
+        "identified_parameters": problem.n_identified,
+        "criterion": args.criterion,
+        "title": criterion.title,
+        "unit": criterion.unit,
+        "higher_is_better": criterion.higher_is_better,
+        "initial": float(result.start_values[0]),
+        "random_median": float(result.random_median),
+        "random_best": float(result.random_best),
+        "optimised": float(result.value),
+        "random_values": [float(v) for v in np.asarray(result.start_values)],
+        "optimised_values": [float(v) for v in np.asarray(result.values)],
+        "steps": args.steps,
+        "starts": args.starts,
+        "seed": args.seed,
+        "predicted_error": {"initial": random_index.predicted.as_dict(), "optimised": optimised.predicted.as_dict()},
+        "condition_number": {"initial": float(random_index.condition_number),
+                             "optimised": float(optimised.condition_number)},
+        "out": args.out,
+    }
+    if args.validate:
+        payload["validation"] = _validate(problem, result.tasks, args.poses, args.validate, validation_key)
+    metadata = {"dof": args.dof, "criterion": args.criterion, "value": repr(float(result.value)),
+                "steps": args.steps, "starts": args.starts, "seed": args.seed}
+    design.write_plan(args.out, manipulator, result.tasks, ik.actuators, metadata, args.force)
+    better = "higher" if criterion.higher_is_better else "lower"
+    lines = [
+        f"{args.criterion} ({criterion.title}; {better} is better) of plans of {args.poses} poses of "
+        f"{manipulator.name} ({args.dof}-DOF, {problem.n_identified} identified parameters):",
+        f"  a random plan      {result.start_values[0]:.6g}",
+        f"  best of {args.starts} random  {result.random_best:.6g}",
+        f"  optimised          {result.value:.6g}  ({args.steps} Adam steps from each start)",
+        f"  predicted position error after calibration (max over the output range): random "
+        f"{float(random_index.predicted.max_position) * 1e6:.3f} um, optimised "
+        f"{float(optimised.predicted.max_position) * 1e6:.3f} um",
+    ]
+    if args.validate:
+        lines += _validation_lines(payload["validation"])
+    lines.append(f"wrote {args.out}")
+    emit(args, payload, "\n".join(lines))
+
+
+def _validate(problem, tasks, n_poses, trials, key) -> dict:
+    """The Monte Carlo of ``--validate``: the optimised plan against random plans of N and more
+    poses, the same T machines for each."""
+    import jax
+    import numpy as np
+
+    from .. import design
+
+    sizes = sorted({max(n_poses, int(round(m * n_poses))) for m in VALIDATION_MULTIPLES})
+    machines_key, poses_key = jax.random.split(key)
+    runs = {"optimised": design.validate_plan(problem, tasks, machines_key, trials)}
+    for size in sizes:
+        plans = design.random_plans(problem.manipulator, jax.random.fold_in(poses_key, size), trials, size)
+        runs[f"random_{size}"] = design.validate_plan(problem, plans, machines_key)
+    figures = {
+        name: {method: design.error_distribution(run, method).as_dict() for method in ("before", "ls", "tsvd")}
+        for name, run in runs.items()
+    }
+    match = {}
+    for method in ("ls", "tsvd"):
+        medians = [figures[f"random_{s}"][method]["median_position_m"] for s in sizes]
+        target = figures["optimised"][method]["median_position_m"]
+        match[method] = design.poses_to_match(sizes, medians, target)
+    return {"trials": trials, "random_sizes": sizes, "figures": figures,
+            "random_poses_to_match_median_position": {k: (None if not np.isfinite(v) else v) for k, v in match.items()}}
+
+
+def _validation_lines(validation) -> list:
+    lines = [f"Monte Carlo, {validation['trials']} machines (errors and noise), max errors over the output range:"]
+    for name, figures in validation["figures"].items():
+        for method in ("ls", "tsvd"):
+            f = figures[method]
+            lines.append(
+                f"  {name:<12} {method:<4} position median {f['median_position_m'] * 1e6:8.3f} um, p90 "
+                f"{f['p90_position_m'] * 1e6:8.3f} um; tilt median {f['median_tilt_rad'] * 1e6:8.3f} urad, p90 "
+                f"{f['p90_tilt_rad'] * 1e6:8.3f} urad ({f['converged_trials']} converged)"
+            )
+    for method, n in validation["random_poses_to_match_median_position"].items():
+        lines.append(f"  random poses to match the optimised plan's median position error ({method}): "
+                     + ("more than the largest size tried" if n is None else f"{n:.1f}"))
+    return lines
+
+
+def simulate(args) -> None:
+    """``jaxcal simulate``: at random poses (``--poses``), or at a plan's poses (``--plan``)."""
+    from . import _calibration_commands
+
+    if args.plan is None:
+        args.dof = 6 if args.dof is None else args.dof
+        args.poses = 50 if args.poses is None else args.poses
+        return _calibration_commands.simulate(args)
+    return _simulate_plan(args)
+
+
+def _simulate_plan(args) -> None:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxcal
+    from .. import design
+    from .._io import check_output_path
+
+    manipulator = model(args)
+    if args.poses is not None:
+        raise JaxcalInputError("--poses and --plan exclude each other: a plan sets the poses")
+    for option in ("length_error", "angle_error", "position_std", "orientation_std"):
+        value = getattr(args, option)
+        if value is not None and not value >= 0:
+            raise JaxcalInputError(f"--{option.replace('_', '-')} must be >= 0")
+    if os.path.abspath(args.out) == os.path.abspath(args.truth):
+        raise JaxcalInputError("--out and --truth name the same file")
+    for path in (args.out, args.truth):
+        check_output_path(path, args.force)
+    tasks, metadata = design.read_plan(args.plan, manipulator)
+    dof = args.dof
+    if dof is None:
+        try:
+            dof = int(metadata.get("dof", 6))
+        except ValueError:
+            raise JaxcalInputError(f"{args.plan}: 'dof: {metadata['dof']}' is not 6, 5 or 3") from None
+        if dof not in (6, 5, 3):
+            raise JaxcalInputError(f"{args.plan}: 'dof: {dof}' is not 6, 5 or 3")
+    measurement = jaxcal.Measurement(
+        dof=dof,
+        position_std=5e-6 if args.position_std is None else args.position_std,
+        orientation_std=2e-5 if args.orientation_std is None else args.orientation_std,
+        tool_point=manipulator.measurement_point,
+    )
+    ik = jaxcal.inverse_kinematics(manipulator, manipulator.nominal_parameters(), jnp.asarray(tasks))
+    unreached = np.flatnonzero(~np.asarray(ik.converged & ik.within_stroke))
+    if unreached.size:
+        raise JaxcalInputError(
+            f"{args.plan}: the pose of row {int(unreached[0]) + 1} is not reached by {manipulator.name} "
+            "inside its stroke"
+        )
+    # The keys as in jaxcal simulate: the same seed, the same machine.
+    error_key, data_key = jax.random.split(jax.random.PRNGKey(args.seed))
+    true = jaxcal.perturb_parameters(manipulator.nominal_parameters(), error_key, args.length_error, args.angle_error)
+    data, ok = design.measurements_at(manipulator, true, measurement, jax.random.split(data_key)[1], ik.actuators)
+    if not bool(ok):
+        raise ComputationFailed("the simulated machine failed to reach some pose of the plan")
+    settings = {
+        "seed": args.seed,
+        "poses": int(tasks.shape[0]),
+        "dof": dof,
+        "plan": args.plan,
+        "length_error_m": args.length_error,
+        "angle_error_rad": args.angle_error,
+    }
+    jaxcal.write_measurements(args.out, manipulator, measurement, data, settings, args.force)
+    jaxcal.write_parameters(args.truth, manipulator, true, args.force, simulation=settings)
+    emit(
+        args,
+        {"measurements": args.out, "truth": args.truth, **settings, "model": manipulator.name},
+        f"wrote {tasks.shape[0]} simulated {dof}-DOF measurements of {manipulator.name} at the poses of "
+        f"{args.plan} to {args.out} and the true parameters to {args.truth}",
+    )
+
+
+def design(args) -> None:
+    """``jaxcal design STUDY``."""
+    {"poses": design_poses}[args.design_command](args)

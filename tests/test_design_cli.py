@@ -1,0 +1,84 @@
+"""``jaxcal design poses`` and ``jaxcal simulate --plan``: a plan through the calibrate / evaluate
+path, and bad input refused with exit 2 and nothing written."""
+
+import json
+
+import pytest
+
+from conftest import run_cli
+
+
+@pytest.fixture(scope="module")
+def plan(tmp_path_factory):
+    """A small optimised plan of the 3-PRS (5-DOF, 8 poses) and what the command printed."""
+    import io
+    from contextlib import redirect_stdout
+
+    from jaxcal.cli import main
+
+    folder = tmp_path_factory.mktemp("plan")
+    path = folder / "plan.csv"
+    out = io.StringIO()
+    with redirect_stdout(out):
+        code = main(["design", "poses", "--model", "3prs", "--dof", "5", "--poses", "8", "--criterion", "o1",
+                     "--steps", "15", "--starts", "2", "--out", str(path), "--json"])
+    assert code == 0
+    return path, json.loads(out.getvalue())
+
+
+def test_design_poses_reports_and_writes_a_plan(plan):
+    path, payload = plan
+    for key in ("criterion", "higher_is_better", "initial", "random_best", "optimised"):
+        assert key in payload
+    assert payload["criterion"] == "o1" and payload["higher_is_better"] is True
+    assert payload["optimised"] > payload["random_best"] >= payload["initial"]
+    lines = [line for line in path.read_text().splitlines() if not line.startswith("#")]
+    assert lines[0] == "z[m],alpha[rad],beta[rad],q0[m],q1[m],q2[m]" and len(lines) == 9
+    assert "# model: 3prs" in path.read_text() and "# dof: 5" in path.read_text()
+
+
+def test_plan_goes_through_simulate_calibrate_evaluate(plan, tmp_path, capsys):
+    path, _ = plan
+    meas, truth, result = tmp_path / "meas.csv", tmp_path / "truth.json", tmp_path / "result.json"
+    code, out, err = run_cli(capsys, "simulate", "--model", "3prs", "--plan", path, "--seed", 1,
+                             "--out", meas, "--truth", truth, "--json")
+    assert code == 0, err
+    assert json.loads(out)["poses"] == 8 and json.loads(out)["dof"] == 5
+    header = [line for line in meas.read_text().splitlines() if not line.startswith("#")][0]
+    assert header == "q0[m],q1[m],q2[m],x[m],y[m],z[m],alpha[rad],beta[rad]"
+    code, out, err = run_cli(capsys, "calibrate", meas, "--model", "3prs", "--method", "tsvd", "--out", result)
+    assert code == 0, err
+    code, out, err = run_cli(capsys, "evaluate", "--model", "3prs", "--params", result, "--truth", truth, "--json")
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["after"]["max_position_error_m"] < 0.2 * report["before"]["max_position_error_m"]
+
+
+def _refused(capsys, tmp_path, *argv, match):
+    code, out, err = run_cli(capsys, *argv)
+    assert code == 2, (out, err)
+    assert match in err, err
+    assert not any(p.name.startswith(("new", "meas", "truth")) for p in tmp_path.iterdir())
+
+
+def test_bad_input(plan, tmp_path, capsys):
+    path, _ = plan
+    new = tmp_path / "new.csv"
+    base = ("design", "poses", "--model", "3prs", "--dof", "5", "--out", new)
+    _refused(capsys, tmp_path, *base, "--poses", 6, match="at least 7 poses")
+    _refused(capsys, tmp_path, *base, "--poses", 8, "--criterion", "o9", match="unknown criterion 'o9'")
+    _refused(capsys, tmp_path, *base, "--poses", 8, "--validate", 10, match="T >= 50")
+    simulate = ("simulate", "--out", tmp_path / "meas.csv", "--truth", tmp_path / "truth.json")
+    # Another model's plan.
+    _refused(capsys, tmp_path, *simulate, "--model", "ru-pus-prs", "--plan", path, match="3prs")
+    stripped = tmp_path / "columns.csv"
+    stripped.write_text("\n".join(line for line in path.read_text().splitlines() if not line.startswith("#")))
+    _refused(capsys, tmp_path, *simulate, "--model", "ru-pus-prs", "--plan", stripped, match="'3prs'")
+    # A target outside the output range (z = -0.5 m).
+    lines = path.read_text().splitlines()
+    row = next(i for i, line in enumerate(lines) if line[:1] in "-0123456789")
+    lines[row] = "-0.5" + lines[row][lines[row].index(","):]
+    outside = tmp_path / "outside.csv"
+    outside.write_text("\n".join(lines))
+    _refused(capsys, tmp_path, *simulate, "--model", "3prs", "--plan", outside, match="outside the output range")
+    _refused(capsys, tmp_path, *simulate, "--model", "3prs", "--plan", path, "--poses", 5, match="exclude")
