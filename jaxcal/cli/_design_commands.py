@@ -1,4 +1,4 @@
-"""``jaxcal design poses`` and ``jaxcal simulate --plan``: design
+"""``jaxcal design poses``, ``jaxcal design structure`` and ``jaxcal simulate --plan``: design
 studies (:mod:`jaxcal.design`) on the command line."""
 
 import os
@@ -34,6 +34,22 @@ def add_parsers(command, model_option) -> None:
                        help="Monte Carlo of T >= 50 calibrations with the plan and with random plans (0: none)")
     poses.add_argument("--out", required=True, help="plan CSV to write")
     poses.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    structure = sub.add_parser(
+        "structure", help="gradient of the predicted error with respect to the design dimensions, and their optimisation",
+        description="The predicted error after calibration with a plan optimised at the nominal geometry: its "
+        "gradient with respect to the design dimensions (checked by central differences), and the dimensions "
+        "optimised with optax under the workspace constraint (output range reached inside the stroke, "
+        "loop-closure condition number below 1.5 x the nominal's worst).",
+    )
+    structure.add_argument("--json", action="store_true", help="print JSON on stdout")
+    model_option(structure)
+    structure.add_argument("--dof", type=int, choices=(6, 5, 3), default=5, help="measured DOF (5)")
+    structure.add_argument("--poses", type=int, default=20, help="N, poses in the plan (20)")
+    structure.add_argument("--criterion", default="error", help=f"the plan's criterion, one of {', '.join(CRITERIA)} (error)")
+    structure.add_argument("--plan-steps", type=int, default=100, help="plan optimiser steps (100)")
+    structure.add_argument("--steps", type=int, default=50, help="structure optimiser steps (50)")
+    structure.add_argument("--points-per-axis", type=int, default=4, help="targets per task axis (4)")
+    structure.add_argument("--seed", type=int, default=0, help="PRNG seed of the plan's starts (0)")
 
 
 def _criterion(name):
@@ -250,4 +266,55 @@ def _simulate_plan(args) -> None:
 
 def design(args) -> None:
     """``jaxcal design STUDY``."""
-    {"poses": design_poses}[args.design_command](args)
+    {"poses": design_poses, "structure": design_structure}[args.design_command](args)
+
+
+def design_structure(args) -> None:
+    import jax
+    import numpy as np
+
+    from .. import design
+
+    manipulator = model(args)
+    _criterion(args.criterion)
+    names = design.design_dimensions(manipulator)
+    for option, least in (("plan_steps", 0), ("steps", 0), ("points_per_axis", 2)):
+        if getattr(args, option) < least:
+            raise JaxcalInputError(f"--{option.replace('_', '-')} must be at least {least}")
+    _check_plan_size(manipulator, args.dof, args.poses)
+    problem = design.design_problem(manipulator, dof=args.dof, points_per_axis=args.points_per_axis)
+    plan = design.optimise_plan(problem, args.poses, args.criterion, args.plan_steps, 4, jax.random.PRNGKey(args.seed))
+    gradient = design.structure_gradient(problem, plan.tasks, names)
+    result = design.optimise_structure(problem, plan.tasks, names, args.steps)
+
+    def floats(a):
+        return [float(v) for v in np.asarray(a)]
+
+    payload = {
+        "model": manipulator.name, "dof": args.dof, "poses": args.poses, "plan_criterion": args.criterion,
+        "targets": int(problem.targets.shape[0]), "dimensions": list(names),
+        "units": ["rad" if n == "rail_spacing" else "m" for n in names],
+        "nominal": floats(gradient.values),
+        "predicted_mean_position_error_m": float(gradient.loss),
+        "gradient_m_per_unit": floats(gradient.gradient),
+        "central_differences_m_per_unit": floats(gradient.differences),
+        "relative_error": floats(gradient.relative_error),
+        "optimised": floats(result.optimised),
+        "optimised_predicted_mean_position_error_m": float(result.optimised_loss),
+        "condition_bound": float(result.condition_bound),
+        "nominal_condition": float(result.nominal_condition),
+        "optimised_condition": float(result.optimised_condition),
+        "steps": args.steps,
+    }
+    lines = [f"predicted mean position error after calibration of {manipulator.name} ({args.dof}-DOF, a plan of "
+             f"{args.poses} poses optimised for {args.criterion}): {float(gradient.loss) * 1e6:.3f} um",
+             "  dimension         nominal     gradient (um per unit)   central differences   rel. error"]
+    for n, v, g, d, e in zip(names, payload["nominal"], payload["gradient_m_per_unit"],
+                             payload["central_differences_m_per_unit"], payload["relative_error"]):
+        lines.append(f"  {n:<16} {v:9.5f}   {g * 1e6:14.6f}          {d * 1e6:14.6f}   {e:9.2e}")
+    lines.append(f"optimised ({args.steps} Adam steps; condition number <= {payload['condition_bound']:.4g}, "
+                 f"nominal worst {payload['nominal_condition']:.4g}): "
+                 + ", ".join(f"{n} {v:.5f}" for n, v in zip(names, payload["optimised"]))
+                 + f"; predicted error {float(result.optimised_loss) * 1e6:.3f} um "
+                 f"(condition {payload['optimised_condition']:.4g})")
+    emit(args, payload, "\n".join(lines))
