@@ -40,7 +40,7 @@ import optax
 
 from .._errors import JaxcalError, JaxcalInputError
 from .._kinematics import inverse_kinematics, sample_tasks
-from ._design_problem import DesignProblem, weighted_plan_jacobian
+from ._design_problem import DesignProblem
 from ._indices import CRITERIA, check_criterion, plan_indices
 
 #: Weight of the squared stroke violation (m^2) in the loss.
