@@ -94,6 +94,16 @@ def _umask() -> int:
     return current
 
 
+def _check_parent(path: str) -> str:
+    """The directory ``path`` would be written in, refused unless it exists and is writable."""
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise JaxcalInputError(f"cannot write {path}: no directory {directory}")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise JaxcalInputError(f"cannot write {path}: the directory {directory} is not writable")
+    return directory
+
+
 def check_output_path(path: str, force: bool = False) -> None:
     """Refuse, before any computation, an output path that cannot be written: a directory, a
     missing or unwritable directory, or an existing file without ``force``."""
@@ -102,11 +112,7 @@ def check_output_path(path: str, force: bool = False) -> None:
         raise JaxcalInputError(f"cannot write {path}: it is a directory")
     if os.path.lexists(path) and not force:
         raise JaxcalInputError(f"{path} exists; pass --force to overwrite it")
-    directory = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(directory):
-        raise JaxcalInputError(f"cannot write {path}: no directory {directory}")
-    if not os.access(directory, os.W_OK | os.X_OK):
-        raise JaxcalInputError(f"cannot write {path}: the directory {directory} is not writable")
+    directory = _check_parent(path)
     if os.path.exists(path) and not os.access(path, os.W_OK) and not os.access(directory, os.W_OK):
         raise JaxcalInputError(f"cannot write {path}: permission denied")
 
@@ -120,11 +126,7 @@ def check_output_directory(path: str, force: bool = False) -> None:
         raise JaxcalInputError(f"cannot write the directory {path}: it is a file")
     if os.path.isdir(path) and os.listdir(path) and not force:
         raise JaxcalInputError(f"{path} is not empty; pass --force to replace it (and everything in it)")
-    parent = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(parent):
-        raise JaxcalInputError(f"cannot write {path}: no directory {parent}")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise JaxcalInputError(f"cannot write {path}: the directory {parent} is not writable")
+    _check_parent(path)
 
 
 def staging_directory(path: str) -> str:

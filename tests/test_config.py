@@ -1,5 +1,6 @@
 """jaxcal.configure(): what it sets, and the XLA setting it must not set."""
 
+import json
 import os
 import subprocess
 import sys
@@ -52,3 +53,34 @@ def test_the_xla_flag_configure_avoids_still_breaks_that_product():
     # flag (faster under load) can be reconsidered.
     result = _run({"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false"})
     assert result["error"] > 1.0
+
+
+_CACHE_PROBE = """
+import json, sys
+import jax
+from jax import monitoring
+import jaxcal
+events = {}
+monitoring.register_event_listener(lambda name, **kw: events.__setitem__(name, events.get(name, 0) + 1))
+jaxcal.configure(compilation_cache=sys.argv[1])
+manipulator = jaxcal.get_model("3prs")
+inverse = jaxcal.inverse_kinematics(manipulator, manipulator.nominal_parameters(), jaxcal.task_grid(manipulator, 2))
+jax.block_until_ready(inverse.actuators)
+print(json.dumps(events))
+"""
+
+
+def test_a_second_process_loads_its_programs_from_the_persistent_cache(tmp_path):
+    # The first process compiles and writes its programs; the second, with the same programs,
+    # finds every one of them in the cache and compiles none.
+    def run():
+        result = subprocess.run([sys.executable, "-c", _CACHE_PROBE, str(tmp_path / "cache")],
+                                capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stderr[-2000:]
+        return json.loads(result.stdout.strip().splitlines()[-1])
+
+    first, second = run(), run()
+    requests = first["/jax/compilation_cache/compile_requests_use_cache"]
+    assert first.get("/jax/compilation_cache/cache_misses", 0) >= 1
+    assert second.get("/jax/compilation_cache/cache_misses", 0) == 0
+    assert second["/jax/compilation_cache/cache_hits"] == requests >= 1

@@ -54,9 +54,17 @@ def test_reproduce_summary_agrees_with_its_tables(reproduction):
             row = rows[(case["model"], case["dof"], method.upper())]
             after = case["after"][method]["max_position_error_m"] * 1e6
             assert float(row["max pos after (um)"]) == pytest.approx(after, rel=1e-3)
-        # RE and TSVD under both measurements cut the error by 90 % in this run too.
+    # Over the realisations (not one): RE and TSVD cut the median max position error by 90 %
+    # in every case, and every finding is counted over the run's realisations.
+    trials = summary["settings"]["trials"]
+    for key, methods in summary["monte_carlo"].items():
+        by_name = {m["name"]: m for m in methods}
         for method in ("re", "tsvd"):
-            assert case["after"][method]["max_position_error_m"] < 0.1 * case["before"]["max_position_error_m"]
+            assert by_name[method]["converged_trials"] + by_name[method]["failed_trials"] == trials
+            assert by_name[method]["median_m"] < 0.1 * by_name["before"]["median_m"], key
+    for finding in summary["findings"]:
+        assert 0 <= finding["count"] <= finding["of"] and finding["verdict"] in ("holds", "does not hold", "mixed")
+        assert str(finding["count"]) in finding["evidence"]
 
 
 _MONTE_CARLO = textwrap.dedent(

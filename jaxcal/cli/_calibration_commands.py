@@ -35,19 +35,21 @@ def simulate(args) -> None:
     data, ok = jaxcal.simulate_measurements(manipulator, true, measurement, data_key, args.poses)
     if not bool(ok):
         raise ComputationFailed("the simulated machine failed to reach some sampled pose")
-    settings = {
-        "seed": args.seed,
-        "poses": args.poses,
-        "dof": args.dof,
-        "length_error_m": args.length_error,
-        "angle_error_rad": args.angle_error,
-    }
+    write_simulation(args, manipulator, measurement, true, data, {"poses": args.poses, "dof": args.dof})
+
+
+def write_simulation(args, manipulator, measurement, true, data, settings: dict, where: str = "") -> None:
+    """Write a simulation's measurements (``--out``) and true parameters (``--truth``), the
+    settings recorded in both, and report it; ``where`` says at which poses (text only)."""
+    import jaxcal
+
+    settings = {"seed": args.seed, **settings, "length_error_m": args.length_error, "angle_error_rad": args.angle_error}
     jaxcal.write_measurements(args.out, manipulator, measurement, data, settings, args.force)
     jaxcal.write_parameters(args.truth, manipulator, true, args.force, simulation=settings)
     emit(
         args,
         {"measurements": args.out, "truth": args.truth, **settings, "model": manipulator.name},
-        f"wrote {args.poses} simulated {args.dof}-DOF measurements of {manipulator.name} to "
+        f"wrote {settings['poses']} simulated {settings['dof']}-DOF measurements of {manipulator.name}{where} to "
         f"{args.out} and the true parameters to {args.truth}",
     )
 

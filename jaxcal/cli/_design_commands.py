@@ -246,22 +246,10 @@ def _simulate_plan(args) -> None:
     data, ok = design.measurements_at(manipulator, true, measurement, jax.random.split(data_key)[1], ik.actuators)
     if not bool(ok):
         raise ComputationFailed("the simulated machine failed to reach some pose of the plan")
-    settings = {
-        "seed": args.seed,
-        "poses": int(tasks.shape[0]),
-        "dof": dof,
-        "plan": args.plan,
-        "length_error_m": args.length_error,
-        "angle_error_rad": args.angle_error,
-    }
-    jaxcal.write_measurements(args.out, manipulator, measurement, data, settings, args.force)
-    jaxcal.write_parameters(args.truth, manipulator, true, args.force, simulation=settings)
-    emit(
-        args,
-        {"measurements": args.out, "truth": args.truth, **settings, "model": manipulator.name},
-        f"wrote {tasks.shape[0]} simulated {dof}-DOF measurements of {manipulator.name} at the poses of "
-        f"{args.plan} to {args.out} and the true parameters to {args.truth}",
-    )
+    from ._calibration_commands import write_simulation
+
+    write_simulation(args, manipulator, measurement, true, data,
+                     {"poses": int(tasks.shape[0]), "dof": dof, "plan": args.plan}, f" at the poses of {args.plan}")
 
 
 def design(args) -> None:
