@@ -29,6 +29,7 @@ from ._io import (
     MeasurementFile,
     read_measurements,
     read_parameters,
+    read_prior,
     read_targets,
     write_atomic,
     write_measurements,
@@ -51,7 +52,7 @@ from ._kinematics import (
 )
 from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS, AbstractManipulator
 from ._measurement import Measurement
-from ._methods import METHODS, RULES, default_grid, make_solver
+from ._methods import METHODS, ROBUST_MAX_ITERATIONS, RULES, default_grid, make_solver
 from ._parameter_choice import ParameterChoice, RuleCurves, choose_parameter, rule_curves
 from ._parameters import (
     AbstractParameters,
@@ -61,7 +62,9 @@ from ._parameters import (
     parameters_as_dict,
     parameters_from_dict,
 )
+from ._prior import prior_standard_deviations
 from ._problem import CalibrationProblem, Linearisation
+from ._robust import OUTLIER_WEIGHT, PoseResiduals, RobustLoss, pose_residuals
 from ._rotation import angles_from_rotation, rotation_from_angles
 from ._simulation import ANGLE_ERROR, LENGTH_ERROR, perturb_parameters, simulate_measurements
 from ._stages import Staged, refined_problem, second_stage, second_stage_batch
@@ -98,17 +101,21 @@ __all__ = [
     "MODELS",
     "Measurement",
     "MeasurementFile",
+    "OUTLIER_WEIGHT",
     "OutputErrorStatistics",
     "OutputErrors",
     "POSE_COMPONENT_NAMES",
     "POSE_COMPONENT_UNITS",
     "ParameterChoice",
     "ParameterUncertainty",
+    "PoseResiduals",
     "RANK_RTOL",
     "RESIDUAL_TOLERANCE",
     "RESULTS",
+    "ROBUST_MAX_ITERATIONS",
     "RULES",
     "Ridge",
+    "RobustLoss",
     "RuleCurves",
     "STATUS_NAMES",
     "SolarTracker",
@@ -146,10 +153,13 @@ __all__ = [
     "parameters_as_dict",
     "parameters_from_dict",
     "perturb_parameters",
+    "pose_residuals",
     "predict_measurements",
+    "prior_standard_deviations",
     "problem_batch",
     "read_measurements",
     "read_parameters",
+    "read_prior",
     "read_targets",
     "refined_problem",
     "repeat_problem",

@@ -78,15 +78,15 @@ def _batch_size(problems: CalibrationProblem) -> int:
 
 
 @eqx.filter_jit
-def _problem_batch(manipulator, measurement, data, identified, second_stage, start, reference):
+def _problem_batch(manipulator, measurement, data, identified, second_stage, start, reference, robust, prior):
     return eqx.filter_vmap(
-        lambda d: CalibrationProblem(manipulator, measurement, d, identified, start, reference, second_stage)
+        lambda d: CalibrationProblem(manipulator, measurement, d, identified, start, reference, second_stage, robust, prior)
     )(data)
 
 
 def problem_batch(
     manipulator, measurement, data: CalibrationData, identified="complete", start=None, reference=None,
-    second_stage="auto",
+    second_stage="auto", robust=None, prior=None,
 ):
     """A batch of problems, one per data set of ``data`` (leading axis B on every field), in one
     compiled call; the arguments as in :class:`jaxcal.CalibrationProblem`."""
@@ -95,7 +95,13 @@ def problem_batch(
     if isinstance(second_stage, str) and second_stage == "auto":
         second_stage = resolve_second_stage(manipulator, measurement, identified)
     identified = resolve_identified(manipulator, measurement, identified)
-    return _problem_batch(manipulator, measurement, data, identified, tuple(second_stage), start, reference)
+    if isinstance(prior, dict):
+        from ._prior import prior_standard_deviations
+
+        prior = prior_standard_deviations(reference or manipulator.nominal_parameters(), parameters=prior)
+    return _problem_batch(
+        manipulator, measurement, data, identified, tuple(second_stage), start, reference, robust, prior
+    )
 
 
 def stack_problems(problems) -> CalibrationProblem:

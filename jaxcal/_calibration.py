@@ -16,7 +16,9 @@ import numpy as np
 from ._errors import JaxcalInputError
 from ._identifiability import identifiability
 from ._identification import IdentificationResult, identify, raise_if_failed, status_names
-from ._methods import DEFAULT_METHOD, DEFAULT_RULE, METHODS, check_method, check_rule, make_solver
+from ._methods import (
+    DEFAULT_METHOD, DEFAULT_RULE, METHODS, ROBUST_MAX_ITERATIONS, check_method, check_rule, make_solver,
+)
 from ._parameter_choice import CLEAR_GAP, ParameterChoice, choose_parameter, pilot
 from ._problem import CalibrationProblem
 from ._stages import second_stage
@@ -160,7 +162,8 @@ def calibrate(
     - `grid`: the grid for ``"auto"``; :func:`jaxcal.default_grid` by default.
     - `throw`: raise :class:`jaxcal.IdentificationError` unless the identification converged.
       Off by default: the result then reports the failure in its status and diagnostics.
-    - `options`: passed to :func:`jaxcal.identify` (``max_iterations``, ...).
+    - `options`: passed to :func:`jaxcal.identify` (``max_iterations``, ...; for a robust
+      problem ``max_iterations`` is :data:`ROBUST_MAX_ITERATIONS`, 60, unless given).
     """
     check_method(method)
     check_rule(rule)
@@ -168,6 +171,9 @@ def calibrate(
         raise JaxcalInputError("least squares has no parameter: leave parameter='auto'")
     if isinstance(parameter, str) and parameter != "auto":
         raise JaxcalInputError(f"parameter must be 'auto' or a number, got {parameter!r}")
+    if problem.robust is not None:
+        # Each re-weighting costs a few updates (see jaxcal._robust).
+        options.setdefault("max_iterations", ROBUST_MAX_ITERATIONS)
     staged = second_stage(problem, **options)
     problem = staged.problem
     choice, pilot_result = None, None

@@ -35,6 +35,7 @@ from ._identifiability import RANK_RTOL
 from ._methods import DEFAULT_DIVERGENCE_FACTOR, DEFAULT_MAX_ITERATIONS, DEFAULT_STEP_TOLERANCE
 from ._parameters import AbstractParameters
 from ._problem import CalibrationProblem, Linearisation
+from ._robust import REWEIGHT_TOLERANCE, data_residual_weights, reweighted
 from ._solvers import AbstractSolver, LinearStep
 
 
@@ -79,6 +80,8 @@ class IdentificationResult(eqx.Module):
     - `final`: the :class:`jaxcal.LinearStep` at the returned parameters (its singular
       values, filter factors, projections and right singular vectors are what the
       parameter-choice rules and the uncertainty read).
+    - `pose_weights`: (N,) the robust weight of each pose at the returned parameters (see
+      :mod:`jaxcal._robust`); 1 for every pose of positive row weight without a robust loss.
     """
 
     params: AbstractParameters
@@ -91,6 +94,7 @@ class IdentificationResult(eqx.Module):
     final_residual_norm: jax.Array
     initial: LinearStep
     final: LinearStep
+    pose_weights: jax.Array
 
     @property
     def converged(self):
@@ -126,6 +130,8 @@ class _State(eqx.Module):
     best_step: LinearStep
     residual_history: jax.Array
     step_history: jax.Array
+    weights: jax.Array
+    best_weights: jax.Array
 
 
 _RUNNING, _DIVERGED, _KINEMATICS_FAILED = 0, 1, 2
@@ -160,11 +166,26 @@ def identification_loop(problem, solver, options: IdentificationOptions) -> "Ide
     nan = jnp.asarray(jnp.nan)
     scale = problem.column_scale
     initial = problem.initial
-    norm0 = initial.residual_norm
-    step0 = solver.solve(initial.jacobian, initial.residual, problem.start)
+    robust, dof, row_weights = problem.robust, problem.measurement.dof, problem.data.row_weights
 
     def step_size(step):
         return jnp.max(jnp.abs(step.step / scale))
+
+    def weights_at(linearisation):
+        if robust is None:
+            return (row_weights > 0).astype(initial.residual.dtype)
+        return data_residual_weights(robust, linearisation.residual, row_weights, dof)
+
+    def solve(linearisation, weights, x):
+        """``(step, weighted residual norm)`` of the linearisation under the robust weights."""
+        if robust is None:
+            jacobian, residual = linearisation.jacobian, linearisation.residual
+        else:
+            jacobian, residual = reweighted(linearisation.jacobian, linearisation.residual, weights, dof)
+        return solver.solve(jacobian, residual, x), jnp.linalg.norm(residual)
+
+    weights0 = weights_at(initial)
+    step0, norm0 = solve(initial, weights0, problem.start)
 
     def keep_going(state):
         size = step_size(state.step)
@@ -173,11 +194,18 @@ def identification_loop(problem, solver, options: IdentificationOptions) -> "Ide
     def body(state):
         x = state.x + state.step.step
         linearisation = problem.linearise(x, state.linearisation.configurations)
-        norm = linearisation.residual_norm
+        step, norm = solve(linearisation, state.weights, x)
+        weights = state.weights
+        if robust is not None:
+            # Settled under the weights in force: re-weight from this iterate, solve again.
+            settle = step_size(step) <= REWEIGHT_TOLERANCE
+            weights = jnp.where(settle, weights_at(linearisation), state.weights)
+            again, again_norm = solve(linearisation, weights, x)
+            step = jax.tree_util.tree_map(lambda a, b: jnp.where(settle, a, b), again, step)
+            norm = jnp.where(settle, again_norm, norm)
         kinematics_failed = ~linearisation.converged
         blew_up = ~jnp.isfinite(norm) | (norm > divergence_factor * norm0)
         broke_down = jnp.where(kinematics_failed, _KINEMATICS_FAILED, jnp.where(blew_up, _DIVERGED, _RUNNING))
-        step = solver.solve(linearisation.jacobian, linearisation.residual, x)
         accept = broke_down == _RUNNING
         better = accept & (norm < state.best_norm)
 
@@ -199,6 +227,8 @@ def identification_loop(problem, solver, options: IdentificationOptions) -> "Ide
             step_history=jnp.where(
                 accept, state.step_history.at[state.k].set(step_size(state.step)), state.step_history
             ),
+            weights=jnp.where(accept, weights, state.weights),
+            best_weights=jnp.where(better, weights, state.best_weights),
         )
 
     start_broke = jnp.where(~initial.converged, _KINEMATICS_FAILED, jnp.where(jnp.isfinite(norm0), _RUNNING, _DIVERGED))
@@ -214,6 +244,8 @@ def identification_loop(problem, solver, options: IdentificationOptions) -> "Ide
         best_step=step0,
         residual_history=jnp.full(max_iterations + 1, nan).at[0].set(norm0),
         step_history=jnp.full(max_iterations, nan),
+        weights=weights0,
+        best_weights=weights0,
     )
     state = jax.lax.while_loop(keep_going, body, init)
     size = step_size(state.step)
@@ -242,6 +274,7 @@ def identification_loop(problem, solver, options: IdentificationOptions) -> "Ide
         final_residual_norm=jnp.where(converged, state.norm, state.best_norm),
         initial=step0,
         final=final,
+        pose_weights=jnp.where(converged, state.weights, state.best_weights),
     )
 
 

@@ -588,6 +588,83 @@ def read_parameters(path: str, manipulator):
         raise JaxcalInputError(f"{path}: {error} (model {manipulator.name})") from None
 
 
+_PRIOR_UNITS = {
+    "m": (1.0, "m"), "mm": (1e-3, "m"), "um": (1e-6, "m"),
+    "rad": (1.0, "rad"), "mrad": (1e-3, "rad"), "urad": (1e-6, "rad"), "deg": (math.pi / 180.0, "rad"),
+}
+PRIOR_FORMAT = """Prior JSON (jaxcal calibrate --prior): manufacturing tolerances as standard deviations,
+a later section winning over an earlier one:
+
+    {"default": {"m": "0.1 mm", "rad": "1 mrad"},        <- by unit, every parameter
+     "kinds": {"link_length": "20 um"},                  <- by kind: a field of the parameters
+     "parameters": {"platform_joint[0].x": "0.05 mm"}}   <- by name ('jaxcal params' lists them)
+
+A value is a number in SI units (m, rad) or a string '<number> <unit>' with the unit one of
+m, mm, um, rad, mrad, urad, deg, of the parameter's kind (a length for a length)."""
+
+
+def _prior_value(path, where: str, value, unit_of_parameters) -> float:
+    if isinstance(value, str):
+        number, _, unit = value.strip().partition(" ")
+        unit = unit.strip()
+        if unit not in _PRIOR_UNITS:
+            raise JaxcalInputError(
+                f"{path}: {where}: {value!r} needs a unit among {', '.join(_PRIOR_UNITS)} ('0.1 mm'), or a number in SI units"
+            )
+        try:
+            magnitude = float(number)
+        except ValueError:
+            raise JaxcalInputError(f"{path}: {where}: {number!r} is not a number") from None
+        factor, kind = _PRIOR_UNITS[unit]
+        wrong = sorted({u for u in unit_of_parameters if u != kind})
+        if wrong:
+            raise JaxcalInputError(f"{path}: {where}: the unit {unit} is not one of {wrong[0]!r} (the parameter's unit)")
+        value = magnitude * factor
+    if not _finite_number(value) or not value > 0:
+        raise JaxcalInputError(f"{path}: {where}: the standard deviation must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+def read_prior(path: str, manipulator) -> np.ndarray:
+    """The prior std (n_params,) of every flat parameter of ``manipulator``, SI units, ``inf``
+    where none is given, from a prior JSON (see :data:`PRIOR_FORMAT`). A unit, kind or
+    parameter the model does not have is refused naming it."""
+    from ._prior import prior_standard_deviations
+
+    payload = _load_json(path)
+    if not isinstance(payload, dict):
+        raise JaxcalInputError(f"{path}: a prior is a JSON object with 'default', 'kinds' and 'parameters'")
+    unknown = sorted(set(payload) - {"default", "kinds", "parameters", "model", "comment"})
+    if unknown:
+        raise JaxcalInputError(f"{path}: unknown key {unknown[0]!r}; a prior has 'default', 'kinds' and 'parameters'")
+    if "model" in payload and payload["model"] != manipulator.name:
+        raise JaxcalInputError(f"{path}: a prior for model {payload['model']!r}, not {manipulator.name!r}")
+    nominal = manipulator.nominal_parameters()
+    names, units = parameter_names(nominal), parameter_units(nominal)
+    kinds_of = [n.split("[")[0].split(".")[0] for n in names]
+    sections = {}
+    for section in ("default", "kinds", "parameters"):
+        entries = payload.get(section, {})
+        if not isinstance(entries, dict):
+            raise JaxcalInputError(f"{path}: {section!r} must be an object of name: std")
+        converted = {}
+        for key, value in entries.items():
+            if section == "default":
+                covered = [key] if key in ("m", "rad") else []
+            elif section == "kinds":
+                covered = [u for u, k in zip(units, kinds_of) if k == key]
+            else:
+                covered = [u for u, n in zip(units, names) if n == key]
+            where = f"{section}.{key}"
+            # An unknown name is refused by prior_standard_deviations, naming what the model has.
+            converted[key] = _prior_value(path, where, value, covered) if covered else value
+        sections[section] = converted
+    try:
+        return prior_standard_deviations(nominal, sections["parameters"], sections["kinds"], sections["default"])
+    except JaxcalInputError as error:
+        raise JaxcalInputError(f"{path}: {error} (model {manipulator.name})") from None
+
+
 def commands_csv(manipulator, targets, inverse, in_output_range, sources: dict) -> str:
     """Text of a ``jaxcal compensate`` commands CSV: the targets (SI), the actuator commands
     (empty where not in the workspace), ``in_workspace``, ``in_output_range`` and the full pose
@@ -623,14 +700,55 @@ def _floats(values) -> list:
     return np.asarray(values, dtype=np.float64).tolist()
 
 
-def result_payload(problem, calibration, uncertainty, **sources) -> dict:
+def _outliers_payload(problem, identification, lines) -> tuple:
+    """``(robust, outliers)`` of ``result.json``: the robust loss and scale, and each
+    down-weighted pose with its line in the file and its residual in um and urad."""
+    from ._robust import OUTLIER_WEIGHT, pose_residuals
+
+    report = pose_residuals(problem, identification)
+    robust = problem.robust
+    settings = {
+        "loss": robust.loss,
+        "tuning_constant": robust.tuning_constant,
+        "scale": robust.scale,
+        "scale_value": report.scale,
+        "outlier_weight": OUTLIER_WEIGHT,
+        # Poses whose weight the loss lowered at all (Huber lowers a clean tail a little).
+        "down_weighted_poses": int(np.sum((np.asarray(problem.data.row_weights) > 0) & (report.weights < 1.0 - 1e-9))),
+    }
+    components = problem.measurement.component_names
+    outliers = []
+    for k in report.outliers:
+        residual = report.residuals[k]
+        entry = {
+            "line": int(lines[k]) if lines is not None else None,
+            "row": k + 1,
+            "weight": float(report.weights[k]),
+            "standardised_residual": float(report.standardised_residuals[k]),
+            "position_residual_um": float(np.linalg.norm(residual[:3]) * 1e6),
+            "orientation_residual_urad": float(np.linalg.norm(residual[3:]) * 1e6) if residual.size > 3 else None,
+            "residual": {
+                f"{name}_{'um' if i < 3 else 'urad'}": float(value * 1e6)
+                for i, (name, value) in enumerate(zip(components, residual))
+            },
+        }
+        outliers.append(entry)
+    return settings, outliers
+
+
+def result_payload(problem, calibration, uncertainty, lines=None, **sources) -> dict:
     """The ``result.json`` of ``jaxcal calibrate``: the method and its parameter, the
     identified set (the second stage's where there is one; ``diagnostics.first_stage`` says
     how the first ended), every diagnostic (``gap_ratio`` for TSVD with a rule), the
     uncertainty with the bias estimate (``uncertainty.bias``, null for LS), the warnings of
     :func:`jaxcal.calibrate` (``"warnings"``, a list of str), and the parameters (under
     ``"identified_parameters"`` only when the identification converged; otherwise the best
-    iterate is kept for inspection under ``"best_iterate_parameters"``, which no command reads)."""
+    iterate is kept for inspection under ``"best_iterate_parameters"``, which no command reads).
+    A robust identification adds ``"robust"`` (loss, tuning constant, scale) and ``"outliers"``:
+    each pose of weight below 0.5, with its ``line`` in the measurement file (``lines``: the
+    file's line of each pose, :attr:`jaxcal.MeasurementFile.lines`), its weight, standardised
+    residual and residual (``position_residual_um``, ``orientation_residual_urad``, and per
+    component in um and urad). A prior adds ``"prior"``: the std of each parameter that has one."""
     from ._identification import status_names
 
     identification = calibration.identification
@@ -685,6 +803,14 @@ def result_payload(problem, calibration, uncertainty, **sources) -> dict:
             "bias": None if uncertainty.bias is None else dict(zip(names, _floats(uncertainty.bias))),
         },
         "warnings": list(calibration.warnings),
+    }
+    if problem.robust is not None:
+        payload["robust"], payload["outliers"] = _outliers_payload(problem, identification, lines)
+    if problem.prior_precision is not None:
+        all_names = parameter_names(identification.params)
+        std = np.asarray(problem.prior_std)
+        payload["prior"] = {all_names[i]: float(std[i]) for i in range(std.size) if np.isfinite(std[i])}
+    payload |= {
         "units": dict(zip(parameter_names(identification.params), parameter_units(identification.params))),
     }
     key = "identified_parameters" if diagnostics["converged"] else "best_iterate_parameters"
@@ -692,9 +818,9 @@ def result_payload(problem, calibration, uncertainty, **sources) -> dict:
     return payload
 
 
-def write_result(path, problem, calibration, uncertainty, force: bool = False, **sources) -> None:
+def write_result(path, problem, calibration, uncertainty, force: bool = False, lines=None, **sources) -> None:
     """Write the ``result.json`` of a calibration (see :func:`result_payload`)."""
-    write_json(path, result_payload(problem, calibration, uncertainty, **sources), force)
+    write_json(path, result_payload(problem, calibration, uncertainty, lines, **sources), force)
 
 
 def write_parameters(path, manipulator, params, force: bool = False, **extra) -> None:

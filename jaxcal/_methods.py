@@ -38,6 +38,9 @@ DEFAULT_METHOD = "tsvd"
 DEFAULT_RULE = "gcv"
 #: Identification stopping rules (see :func:`jaxcal.identify`).
 DEFAULT_MAX_ITERATIONS = 20
+#: ``max_iterations`` of :func:`jaxcal.calibrate` for a robust problem: each re-weighting of the
+#: poses costs a few updates (20 to 25 on the 3-PRS with two blunders in 60 poses).
+ROBUST_MAX_ITERATIONS = 60
 DEFAULT_STEP_TOLERANCE = 1e-10
 DEFAULT_DIVERGENCE_FACTOR = 1e3
 #: The default ridge grid: ``RIDGE_GRID_SIZE`` log-spaced mu in ``RIDGE_GRID_LIMITS``

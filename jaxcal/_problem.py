@@ -15,6 +15,13 @@ so a ridge parameter is dimensionless and the same for lengths and angles, and `
 regularised deviation. Every function of jaxcal that identifies takes a problem; the pytree
 crosses to ``x`` and back only through :meth:`CalibrationProblem.coordinates` and
 :meth:`CalibrationProblem.parameters`.
+
+Two options change the problem solved. A prior (``prior=``, :mod:`jaxcal._prior`) appends one
+row ``x_j / (D_j sigma_j)`` per identified parameter to every linearisation (MAP), so every
+algorithm that reads one (identification, rules, uncertainty, batches) solves the MAP problem
+without knowing of it. A robust loss (``robust=``, :mod:`jaxcal._robust`) is carried by the
+problem and applied by the identification loop, which re-weights the poses (IRLS). The column
+scale is that of the data rows alone, without robust weights.
 """
 
 import equinox as eqx
@@ -30,6 +37,8 @@ from ._jacobian import identification_jacobian
 from ._manipulator import AbstractManipulator
 from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
+from ._prior import prior_precision
+from ._robust import RobustLoss, check_robust
 
 
 class Linearisation(eqx.Module):
@@ -37,9 +46,11 @@ class Linearisation(eqx.Module):
 
     **Fields:**
 
-    - `jacobian`: (m, n) ``dr/dx`` for the m = N * dof weighted rows (dimensionless).
+    - `jacobian`: (m, n) ``dr/dx`` for the m = N * dof weighted rows (dimensionless), and
+      n prior rows below them where the problem has a prior.
     - `residual`: (m,) weighted residual, measured minus predicted, divided by the noise std
-      and multiplied by the row weight (dimensionless).
+      and multiplied by the row weight (dimensionless); then ``-x / (D sigma)`` where the
+      problem has a prior. (Robust weights are applied by the identification loop.)
     - `converged`: whether forward kinematics converged at every pose.
     - `configurations`: (N, n_configuration) the forward-kinematic solutions (a warm start for
       the next point).
@@ -80,6 +91,13 @@ def _weighted_rows(manipulator, measurement, data, params, identified, configura
     return jacobian, residual, jnp.all(jac.converged), jac.configuration
 
 
+def _with_prior_rows(jacobian, residual, x, prior_rows):
+    """The linearisation with the prior's rows ``diag(prior_rows) x ~= 0`` appended."""
+    if prior_rows is None:
+        return jacobian, residual
+    return jnp.concatenate([jacobian, jnp.diag(prior_rows)]), jnp.concatenate([residual, -prior_rows * x])
+
+
 class CalibrationProblem(eqx.Module):
     """An identification problem (see the module docstring).
 
@@ -100,6 +118,13 @@ class CalibrationProblem(eqx.Module):
       (:func:`jaxcal.resolve_second_stage`; none for models whose nominal geometry hides
       nothing), and none for a set given by names or indices; or a tuple of flat indices
       containing ``identified``, or ``()``.
+    - `robust`: None (least squares, the default), ``"huber"``, ``"tukey"`` or a
+      :class:`jaxcal.RobustLoss`: poses re-weighted from their residuals (see
+      :mod:`jaxcal._robust`).
+    - `prior`: None (the default), a mapping parameter name -> standard deviation (SI units),
+      or an (n_params,) array of stds (``inf``: no prior), e.g. from
+      :func:`jaxcal.prior_standard_deviations`: tolerances about the reference, MAP (see
+      :mod:`jaxcal._prior`).
 
     The manipulator and the measurement are static (hashable design values), so a problem
     passes through ``jax.jit`` and ``jax.vmap`` as its arrays alone.
@@ -110,7 +135,9 @@ class CalibrationProblem(eqx.Module):
 
     **Fields:** `manipulator`, `measurement`, `data`, `identified` (ascending tuple of flat
     indices), `second_stage` (tuple, possibly empty), `reference`, `start` ((n,)
-    coordinates), `column_scale` ((n,) D), `initial` (the :class:`Linearisation` at the start).
+    coordinates), `column_scale` ((n,) D), `initial` (the :class:`Linearisation` at the start),
+    `robust` (a :class:`jaxcal.RobustLoss` or None), `prior_precision` ((n_params,) ``1 /
+    sigma`` of every flat parameter, 0 where it has no prior, or None).
     """
 
     manipulator: AbstractManipulator = eqx.field(static=True)
@@ -122,6 +149,8 @@ class CalibrationProblem(eqx.Module):
     start: jax.Array
     column_scale: jax.Array
     initial: Linearisation
+    robust: RobustLoss = eqx.field(static=True)
+    prior_precision: jax.Array
 
     def __init__(
         self,
@@ -132,6 +161,8 @@ class CalibrationProblem(eqx.Module):
         start: AbstractParameters = None,
         reference: AbstractParameters = None,
         second_stage="auto",
+        robust=None,
+        prior=None,
     ):
         require_float64()
         if not isinstance(manipulator, AbstractManipulator):
@@ -167,6 +198,8 @@ class CalibrationProblem(eqx.Module):
                     f"start differs from the reference in {name!r}, which is not identified"
                 )
         self.manipulator, self.measurement, self.data, self.reference = manipulator, measurement, data, reference
+        self.robust = check_robust(robust)
+        self.prior_precision = prior_precision(reference, prior)
         jacobian, residual, ok, configurations = _weighted_rows(
             manipulator, measurement, data, start, self.identified, None
         )
@@ -176,7 +209,14 @@ class CalibrationProblem(eqx.Module):
         largest = jnp.max(norms)
         self.column_scale = jnp.where(norms > RANK_RTOL * largest, norms, largest)
         self.start = self.column_scale * (start_flat[index] - reference_flat[index])
-        self.initial = Linearisation(jacobian / self.column_scale, residual, ok, configurations)
+        jacobian, residual = _with_prior_rows(jacobian / self.column_scale, residual, self.start, self._prior_rows())
+        self.initial = Linearisation(jacobian, residual, ok, configurations)
+
+    def _prior_rows(self):
+        """(n,) ``1 / (D sigma)`` of the identified coordinates, or None without a prior."""
+        if self.prior_precision is None:
+            return None
+        return self.prior_precision[jnp.asarray(self.identified)] / self.column_scale
 
     # The crossing between the parameters pytree and the identified coordinates.
 
@@ -198,7 +238,8 @@ class CalibrationProblem(eqx.Module):
         jacobian, residual, ok, solved = _weighted_rows(
             self.manipulator, self.measurement, self.data, self.parameters(x), self.identified, configurations
         )
-        return Linearisation(jacobian / self.column_scale, residual, ok, solved)
+        jacobian, residual = _with_prior_rows(jacobian / self.column_scale, residual, x, self._prior_rows())
+        return Linearisation(jacobian, residual, ok, solved)
 
     # Bookkeeping.
 
@@ -225,8 +266,13 @@ class CalibrationProblem(eqx.Module):
         """The same problem (identified sets, reference, start) on other data."""
         return CalibrationProblem(
             self.manipulator, self.measurement, data, self.identified, self.parameters(self.start), self.reference,
-            self.second_stage,
+            self.second_stage, self.robust, self.prior_std,
         )
+
+    @property
+    def prior_std(self):
+        """(n_params,) prior std of every flat parameter (``inf``: none), or None."""
+        return None if self.prior_precision is None else 1.0 / self.prior_precision
 
     def numerical_rank(self):
         """Rank of the first linearisation (singular values above ``RANK_RTOL`` times the

@@ -44,11 +44,12 @@ class Staged(NamedTuple):
 
 
 def refined_problem(problem: CalibrationProblem, params: AbstractParameters) -> CalibrationProblem:
-    """The second stage's problem: ``problem``'s data, measurement and reference, its
-    ``second_stage`` set identified, starting at ``params``. Vmaps over problems and params."""
+    """The second stage's problem: ``problem``'s data, measurement, reference, robust loss and
+    prior, its ``second_stage`` set identified, starting at ``params``. Vmaps over problems and
+    params."""
     return CalibrationProblem(
         problem.manipulator, problem.measurement, problem.data, problem.second_stage,
-        start=params, reference=problem.reference, second_stage=(),
+        start=params, reference=problem.reference, second_stage=(), robust=problem.robust, prior=problem.prior_std,
     )
 
 

@@ -41,7 +41,8 @@ _EPILOG = "Units: lengths in m, angles in rad; orientation angles (alpha, beta, 
 def build_parser() -> argparse.ArgumentParser:
     from .._identifiability import IDENTIFIED_SETS
     from .._io import MEASUREMENT_FORMAT
-    from .._methods import DEFAULT_MAX_ITERATIONS, DEFAULT_METHOD, DEFAULT_RULE, METHODS, RULES
+    from .._methods import DEFAULT_MAX_ITERATIONS, DEFAULT_METHOD, DEFAULT_RULE, METHODS, ROBUST_MAX_ITERATIONS, RULES
+    from .._robust import ROBUST_LOSSES, ROBUST_SCALES
     from ..models import MODELS
 
     parser = argparse.ArgumentParser(
@@ -98,7 +99,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--base", choices=IDENTIFIED_SETS, default="complete",
                    help="identify the 6-DOF base set of the complete model, or the base set of "
                    "the measurement used (complete)")
-    p.add_argument("--max-iterations", type=int, default=DEFAULT_MAX_ITERATIONS, help=f"({DEFAULT_MAX_ITERATIONS})")
+    p.add_argument("--robust", choices=tuple(ROBUST_LOSSES),
+                   help="robust identification against blunders: poses re-weighted by their residuals "
+                   "(IRLS); result.json lists the down-weighted rows under 'outliers'")
+    p.add_argument("--robust-scale", choices=ROBUST_SCALES, default="mad",
+                   help="scale of the standardised residuals: their median (mad) or the stated noise std (mad)")
+    p.add_argument("--prior", help="JSON of parameter tolerances (std), a prior towards the nominal (MAP; "
+                   "use with --method ls): {\"default\": {\"m\": \"0.1 mm\", \"rad\": \"1 mrad\"}, "
+                   "\"kinds\": {...}, \"parameters\": {...}}")
+    p.add_argument("--max-iterations", type=int,
+                   help=f"({DEFAULT_MAX_ITERATIONS}; with --robust {ROBUST_MAX_ITERATIONS})")
     p.add_argument("--position-std", type=float, help="noise std for weighting, m (file or 5e-6)")
     p.add_argument("--orientation-std", type=float, help="noise std, rad (file or 2e-5)")
     p.add_argument("--out", required=True, help="result JSON to write")

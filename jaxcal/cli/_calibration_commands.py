@@ -76,10 +76,25 @@ def calibrate(args) -> None:
         if len(values) != 1:
             raise JaxcalInputError(f"--param takes 'auto' or one number, got {args.param!r}")
         parameter = values[0]
-    problem = jaxcal.CalibrationProblem(manipulator, measurement, file.data, args.base)  # named: stages resolved
-    result = jaxcal.calibrate(problem, args.method, parameter, args.rule, max_iterations=args.max_iterations)
+    prior = None if args.prior is None else jaxcal.read_prior(args.prior, manipulator)
+    robust = None if args.robust is None else jaxcal.RobustLoss(args.robust, scale=args.robust_scale)
+    if args.max_iterations is not None and args.max_iterations < 1:
+        raise JaxcalInputError(f"--max-iterations must be a positive integer, got {args.max_iterations}")
+    options = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
+    problem = jaxcal.CalibrationProblem(  # identified named: the stages are resolved
+        manipulator, measurement, file.data, args.base, robust=robust, prior=prior
+    )
+    result = jaxcal.calibrate(problem, args.method, parameter, args.rule, **options)
     uncertainty = jaxcal.parameter_uncertainty(result.problem, result.identification, result.pilot)
-    payload = result_payload(result.problem, result, uncertainty, measurements=args.measurements, base=args.base)
+    sources = {"measurements": args.measurements, "base": args.base}
+    if args.prior is not None:
+        sources["prior_file"] = args.prior
+    payload = result_payload(result.problem, result, uncertainty, file.lines, **sources)
+    if prior is not None and args.method != "ls":
+        payload["warnings"].append(
+            f"--prior with --method {args.method}: the prior already regularises (MAP); {args.method} adds its "
+            "own regularisation on top (--method ls gives the MAP estimate)"
+        )
     write_json(args.out, payload, args.force)
     diagnostics = payload["diagnostics"]
     stages = ""
@@ -92,9 +107,11 @@ def calibrate(args) -> None:
         + (f"; {jaxcal.METHODS[args.method].parameter} = {result.parameter} ({result.rule or 'given'})"
            if args.method != "ls" else "")
         + stages
+        + (f"; {len(payload['outliers'])} outlier(s) down-weighted, lines "
+           + ", ".join(str(o["line"]) for o in payload["outliers"]) if payload.get("outliers") else "")
         + f"; wrote {args.out}"
     )
-    for warning in result.warnings:
+    for warning in payload["warnings"]:
         print(f"warning: {warning}", file=sys.stderr)
     emit(args, payload, summary)
     if not diagnostics["converged"]:
