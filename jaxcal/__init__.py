@@ -9,6 +9,7 @@ lists every public name.
 from . import models
 from ._batch import concatenate_problems, identify_batch, problem_batch, repeat_problem, stack_problems, sweep
 from ._calibration import CalibrationResult, calibrate, unseen_directions
+from ._compensation_table import CompensationTable, InterpolationError, compensation_table, interpolate, interpolation_error
 from ._config import configure, enable_compilation_cache
 from ._data import CalibrationData
 from ._errors import IdentificationError, JaxcalError, JaxcalInputError
@@ -82,6 +83,7 @@ __all__ = [
     "CalibrationData",
     "CalibrationProblem",
     "CalibrationResult",
+    "CompensationTable",
     "Correlation",
     "EliminatedParameter",
     "ForwardKinematicsResult",
@@ -90,6 +92,7 @@ __all__ = [
     "IdentificationError",
     "IdentificationJacobian",
     "IdentificationResult",
+    "InterpolationError",
     "InverseKinematicsResult",
     "JaxcalError",
     "JaxcalInputError",
@@ -129,6 +132,7 @@ __all__ = [
     "calibrate",
     "check_workspace",
     "choose_parameter",
+    "compensation_table",
     "concatenate_problems",
     "configure",
     "default_grid",
@@ -141,6 +145,8 @@ __all__ = [
     "identification_jacobian",
     "identify",
     "identify_batch",
+    "interpolate",
+    "interpolation_error",
     "inverse_kinematics",
     "make_solver",
     "model_identifiability",

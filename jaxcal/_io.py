@@ -696,6 +696,40 @@ def commands_csv(manipulator, targets, inverse, in_output_range, sources: dict) 
     return out.getvalue()
 
 
+def table_csv(manipulator, table, errors: dict, sources: dict) -> str:
+    """Text of a ``jaxcal export`` compensation table: one row per grid node, the task
+    coordinates (SI), the calibrated model's commands and their corrections (commands minus the
+    nominal model's; both empty where not reachable, flagged ``in_workspace=0``); the grid and
+    its interpolation errors (``errors``: {"actuators" | "corrections": InterpolationError}) in
+    the header."""
+    out = io.StringIO()
+    out.write("# jaxcal compensation table (SI units: m, rad): commands at a regular grid of the output range\n")
+    out.write(f"# model: {manipulator.name}\n")
+    for key, value in sources.items():
+        out.write(f"# {key}: {value}\n")
+    out.write("# grid: " + " x ".join(f"{g} {n}" for g, n in zip(table.shape, manipulator.task_names))
+              + " nodes, the last coordinate varying fastest\n")
+    for name, axis in zip(manipulator.task_names, table.axes):
+        out.write(f"# axis_{name}: {float(axis[0])!r} .. {float(axis[-1])!r}, step {float(axis[1] - axis[0])!r}\n")
+    for values, error in errors.items():
+        out.write(f"# interpolation_error_{values} (multilinear, at {error.evaluated} of {error.midpoints} cell "
+                  f"midpoints): commands max {error.max_command_error!r} m; position max "
+                  f"{error.max_position_error!r} m; tilt max {error.max_tilt_error!r} rad\n")
+    header = [f"{n}[{u}]" for n, u in zip(manipulator.task_names, manipulator.task_units)]
+    header += [f"{n}[m]" for n in manipulator.actuator_names]
+    header += [f"correction_{n}[m]" for n in manipulator.actuator_names] + ["in_workspace"]
+    out.write(",".join(header) + "\n")
+    reachable, tasks, actuators, corrections = (
+        np.asarray(a) for a in (table.reachable, table.tasks, table.actuators, table.corrections)
+    )
+    for k in range(tasks.shape[0]):
+        cells = [repr(float(v)) for v in tasks[k]]
+        for values in (actuators[k], corrections[k]):
+            cells += [repr(float(v)) if np.isfinite(v) else "" for v in values] if reachable[k] else [""] * len(values)
+        out.write(",".join(cells + [str(int(reachable[k]))]) + "\n")
+    return out.getvalue()
+
+
 def _floats(values) -> list:
     return np.asarray(values, dtype=np.float64).tolist()
 

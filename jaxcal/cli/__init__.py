@@ -126,6 +126,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="commands CSV to write")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
 
+    p = command("export", "a compensation table: the calibrated commands over a regular grid of the output "
+                "range, and its interpolation error")
+    model_option(p)
+    p.add_argument("--params", required=True, help="result.json of jaxcal calibrate")
+    p.add_argument("--grid", required=True, help="points per task coordinate: G, or G1,G2,... (each >= 2)")
+    p.add_argument("--out", required=True, help="table CSV to write")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+
     _design_commands.add_parsers(command, model_option)
 
     p = command("reproduce", "reproduce the reference study: tables, figures and report.md")
@@ -149,6 +157,7 @@ _COMMANDS = {
     "calibrate": _calibration_commands.calibrate,
     "evaluate": _calibration_commands.evaluate,
     "compensate": _calibration_commands.compensate,
+    "export": _calibration_commands.export,
     "reproduce": _study_commands.reproduce,
     "design": _design_commands.design,
 }

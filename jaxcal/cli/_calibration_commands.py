@@ -190,3 +190,44 @@ def compensate(args) -> None:
     emit(args, payload, f"{int(reachable.sum())} of {targets.shape[0]} targets in the workspace; wrote {args.out}\n"
          f"the nominal commands' errors on the calibrated model, which the commands correct:\n"
          f"  {error_line(correction.statistics())}")
+
+
+def export(args) -> None:
+    import jaxcal
+    from .._io import check_output_path, parse_floats, table_csv, write_atomic
+
+    manipulator = model(args)
+    check_output_path(args.out, args.force)
+    params = jaxcal.read_parameters(args.params, manipulator)
+    sizes = parse_floats(args.grid, "--grid")
+    if len(sizes) == 1:
+        sizes = sizes[0]
+    table = jaxcal.compensation_table(manipulator, params, sizes)
+    reachable = int(table.reachable.sum())
+    if not reachable:
+        raise ComputationFailed(f"no node of the grid is in the workspace of the calibrated model; {args.out} was not written")
+    errors = {values: jaxcal.interpolation_error(manipulator, params, table, values)
+              for values in ("actuators", "corrections")}
+    text = table_csv(manipulator, table, errors, {"parameters": args.params})
+    write_atomic(args.out, text, args.force)
+    nodes = int(table.tasks.shape[0])
+    payload = {
+        "model": manipulator.name,
+        "grid": list(table.shape),
+        "nodes": nodes,
+        "in_workspace": reachable,
+        "interpolation_error": {values: error.as_dict() for values, error in errors.items()},
+        "out": args.out,
+    }
+    shape = " x ".join(map(str, table.shape))
+    lines = [f"{shape} grid: {reachable} of {nodes} nodes in the workspace; wrote {args.out}",
+             f"interpolation error (multilinear vs exact compensation, at the cell midpoints; about 4 times less "
+             "per doubling of the grid):"]
+    for values, label in (("actuators", "commands   "), ("corrections", "corrections")):
+        e = errors[values]
+        lines.append(
+            f"  interpolating the {label}: commands max {e.max_command_error * 1e6:9.3f} um; position max "
+            f"{e.max_position_error * 1e6:9.3f} um, mean {e.mean_position_error * 1e6:9.3f} um; tilt max "
+            f"{e.max_tilt_error * 1e6:9.3f} urad ({e.evaluated} of {e.midpoints} midpoints)"
+        )
+    emit(args, payload, "\n".join(lines))
