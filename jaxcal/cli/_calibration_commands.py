@@ -78,10 +78,25 @@ def calibrate(args) -> None:
         if len(values) != 1:
             raise JaxcalInputError(f"--param takes 'auto' or one number, got {args.param!r}")
         parameter = values[0]
-    problem = jaxcal.CalibrationProblem(manipulator, measurement, file.data, args.base)  # named: stages resolved
-    result = jaxcal.calibrate(problem, args.method, parameter, args.rule, max_iterations=args.max_iterations)
+    prior = None if args.prior is None else jaxcal.read_prior(args.prior, manipulator)
+    robust = None if args.robust is None else jaxcal.RobustLoss(args.robust, scale=args.robust_scale)
+    if args.max_iterations is not None and args.max_iterations < 1:
+        raise JaxcalInputError(f"--max-iterations must be a positive integer, got {args.max_iterations}")
+    options = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
+    problem = jaxcal.CalibrationProblem(  # identified named: the stages are resolved
+        manipulator, measurement, file.data, args.base, robust=robust, prior=prior
+    )
+    result = jaxcal.calibrate(problem, args.method, parameter, args.rule, **options)
     uncertainty = jaxcal.parameter_uncertainty(result.problem, result.identification, result.pilot)
-    payload = result_payload(result.problem, result, uncertainty, measurements=args.measurements, base=args.base)
+    sources = {"measurements": args.measurements, "base": args.base}
+    if args.prior is not None:
+        sources["prior_file"] = args.prior
+    payload = result_payload(result.problem, result, uncertainty, file.lines, **sources)
+    if prior is not None and args.method != "ls":
+        payload["warnings"].append(
+            f"--prior with --method {args.method}: the prior already regularises (MAP); {args.method} adds its "
+            "own regularisation on top (--method ls gives the MAP estimate)"
+        )
     write_json(args.out, payload, args.force)
     diagnostics = payload["diagnostics"]
     stages = ""
@@ -94,9 +109,11 @@ def calibrate(args) -> None:
         + (f"; {jaxcal.METHODS[args.method].parameter} = {result.parameter} ({result.rule or 'given'})"
            if args.method != "ls" else "")
         + stages
+        + (f"; {len(payload['outliers'])} outlier(s) down-weighted, lines "
+           + ", ".join(str(o["line"]) for o in payload["outliers"]) if payload.get("outliers") else "")
         + f"; wrote {args.out}"
     )
-    for warning in result.warnings:
+    for warning in payload["warnings"]:
         print(f"warning: {warning}", file=sys.stderr)
     emit(args, payload, summary)
     if not diagnostics["converged"]:
@@ -175,3 +192,44 @@ def compensate(args) -> None:
     emit(args, payload, f"{int(reachable.sum())} of {targets.shape[0]} targets in the workspace; wrote {args.out}\n"
          f"the nominal commands' errors on the calibrated model, which the commands correct:\n"
          f"  {error_line(correction.statistics())}")
+
+
+def export(args) -> None:
+    import jaxcal
+    from .._io import check_output_path, parse_floats, table_csv, write_atomic
+
+    manipulator = model(args)
+    check_output_path(args.out, args.force)
+    params = jaxcal.read_parameters(args.params, manipulator)
+    sizes = parse_floats(args.grid, "--grid")
+    if len(sizes) == 1:
+        sizes = sizes[0]
+    table = jaxcal.compensation_table(manipulator, params, sizes)
+    reachable = int(table.reachable.sum())
+    if not reachable:
+        raise ComputationFailed(f"no node of the grid is in the workspace of the calibrated model; {args.out} was not written")
+    errors = {values: jaxcal.interpolation_error(manipulator, params, table, values)
+              for values in ("actuators", "corrections")}
+    text = table_csv(manipulator, table, errors, {"parameters": args.params})
+    write_atomic(args.out, text, args.force)
+    nodes = int(table.tasks.shape[0])
+    payload = {
+        "model": manipulator.name,
+        "grid": list(table.shape),
+        "nodes": nodes,
+        "in_workspace": reachable,
+        "interpolation_error": {values: error.as_dict() for values, error in errors.items()},
+        "out": args.out,
+    }
+    shape = " x ".join(map(str, table.shape))
+    lines = [f"{shape} grid: {reachable} of {nodes} nodes in the workspace; wrote {args.out}",
+             f"interpolation error (multilinear vs exact compensation, at the cell midpoints; about 4 times less "
+             "per doubling of the grid):"]
+    for values, label in (("actuators", "commands   "), ("corrections", "corrections")):
+        e = errors[values]
+        lines.append(
+            f"  interpolating the {label}: commands max {e.max_command_error * 1e6:9.3f} um; position max "
+            f"{e.max_position_error * 1e6:9.3f} um, mean {e.mean_position_error * 1e6:9.3f} um; tilt max "
+            f"{e.max_tilt_error * 1e6:9.3f} urad ({e.evaluated} of {e.midpoints} midpoints)"
+        )
+    emit(args, payload, "\n".join(lines))
