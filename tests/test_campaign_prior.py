@@ -3,7 +3,6 @@
 import json
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -97,7 +96,7 @@ def test_read_prior_units_and_refusals(tmp_path):
 
 
 def test_cli_refuses_a_prior_for_a_parameter_the_model_lacks(tmp_path, capsys):
-    meas, truth = tmp_path / "meas.csv", tmp_path / "truth.json"
+    meas = tmp_path / "meas.csv"
     robot = jaxcal.get_model("3prs")
     measurement = jaxcal.Measurement(dof=6, tool_point=robot.measurement_point)
     data, _ = jaxcal.simulate_measurements(robot, robot.nominal_parameters(), measurement, jax.random.PRNGKey(0), 40)

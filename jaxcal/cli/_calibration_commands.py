@@ -223,7 +223,7 @@ def export(args) -> None:
     }
     shape = " x ".join(map(str, table.shape))
     lines = [f"{shape} grid: {reachable} of {nodes} nodes in the workspace; wrote {args.out}",
-             f"interpolation error (multilinear vs exact compensation, at the cell midpoints; about 4 times less "
+             "interpolation error (multilinear vs exact compensation, at the cell midpoints; about 4 times less "
              "per doubling of the grid):"]
     for values, label in (("actuators", "commands   "), ("corrections", "corrections")):
         e = errors[values]
