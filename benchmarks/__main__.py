@@ -49,7 +49,8 @@ def parser() -> argparse.ArgumentParser:
         description=(
             "Benchmarks of jaxcal against a NumPy/SciPy baseline (issue 5): W1 identification "
             "Jacobian, W2 one identification, W3 a vmapped ridge sweep with its LAPACK floor, "
-            "W4 scaling."
+            "W4 scaling; W5 design studies (issue 12: plan optimisation, gradient of an index "
+            "against the index)."
         ),
     )
     p.add_argument(
@@ -84,11 +85,33 @@ def parser() -> argparse.ArgumentParser:
         help="OpenBLAS threads for NumPy, SciPy and jaxlib's LAPACK calls, or 'default' "
         "(default: 1; see benchmarks/blas_threads.py)",
     )
+    p.add_argument(
+        "--only",
+        type=_workloads,
+        metavar="W[,W...]",
+        help="run only these workloads, e.g. W5 (default: all; W4 needs W1 and W3)",
+    )
     return p
 
 
-def run(settings, out: str, command: str, blas: object) -> dict:
-    """Run every workload with ``settings``, write the outputs into ``out``, return the results."""
+WORKLOADS = ("W1", "W2", "W3", "W4", "W5")
+
+
+def _workloads(text):
+    names = tuple(dict.fromkeys(name.strip().upper() for name in text.split(",")))
+    unknown = [name for name in names if name not in WORKLOADS]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f"expected workloads among {', '.join(WORKLOADS)}, got {text!r}"
+        )
+    if "W4" in names and not {"W1", "W3"} <= set(names):
+        raise argparse.ArgumentTypeError("W4 reuses W1 and W3: name them too")
+    return names
+
+
+def run(settings, out: str, command: str, blas: object, only: tuple = WORKLOADS) -> dict:
+    """Run the workloads ``only`` (all by default) with ``settings``, write the outputs into
+    ``out``, return the results."""
     from . import report, workloads
 
     start = time.perf_counter()
@@ -98,14 +121,15 @@ def run(settings, out: str, command: str, blas: object) -> dict:
         ("W1", lambda: workloads.jacobian_workload(settings)),
         ("W2", lambda: workloads.identification_workload(settings)),
         ("W3", lambda: workloads.sweep_workload(settings)),
+        ("W4", lambda: workloads.scaling_workload(
+            settings, results["workloads"]["W1"], results["workloads"]["W3"]
+        )),
+        ("W5", lambda: workloads.design_workload(settings)),
     ):
-        print(f"running {name} ...", file=sys.stderr, flush=True)
-        results["workloads"][name] = workload()
-    print("running W4 ...", file=sys.stderr, flush=True)
-    results["workloads"]["W4"] = workloads.scaling_workload(
-        settings, results["workloads"]["W1"], results["workloads"]["W3"]
-    )
-    if settings.profile:
+        if name in only:
+            print(f"running {name} ...", file=sys.stderr, flush=True)
+            results["workloads"][name] = workload()
+    if settings.profile and "W3" in only:
         print("probing the OpenBLAS thread count ...", file=sys.stderr, flush=True)
         results["blas_probe"] = blas_threads.probe()
     results["settings"] = {
@@ -144,7 +168,7 @@ def main(argv=None) -> int:
         changes["baseline_budget_s"] = args.baseline_budget
     settings = dataclasses.replace(settings, **changes)
     command = " ".join(["python -m benchmarks", *(sys.argv[1:] if argv is None else argv)])
-    run(settings, out, command, args.blas_threads)
+    run(settings, out, command, args.blas_threads, args.only or WORKLOADS)
     return 0
 
 

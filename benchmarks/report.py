@@ -16,10 +16,41 @@ MIB = 2.0**20
 W3_SPEEDUP_TARGET = 100.0
 W3_FLOOR_TARGET = 3.0
 W1_SPEEDUP_TARGET = 10.0
+#: The targets of issue 12 (W5): plan optimisation's steady state, s; gradient / index.
+W5_OPTIMISATION_TARGET_S = 30.0
+W5_GRADIENT_RATIO_TARGET = 5.0
 
 
 def targets(workloads: dict) -> list:
-    """Each target with its measured value and whether it is met."""
+    """Each target of the workloads run with its measured value and whether it is met."""
+    rows = _w1_w3_targets(workloads) if {"W1", "W3"} <= set(workloads) else []
+    if "W5" in workloads:
+        w5 = workloads["W5"]
+        rows += [
+            {
+                "target": (
+                    f"W5 plan optimisation ({plan['criterion']}, N={w5['n_poses']}, {w5['steps']} steps, "
+                    f"{w5['starts']} starts) <= {W5_OPTIMISATION_TARGET_S:g} s steady state"
+                ),
+                "value": plan["jaxcal"]["median_s"],
+                "threshold": W5_OPTIMISATION_TARGET_S,
+                "met": plan["jaxcal"]["median_s"] <= W5_OPTIMISATION_TARGET_S,
+            }
+            for plan in w5["plans"]
+        ]
+        rows += [
+            {
+                "target": f"W5 gradient of {g['index']} <= {W5_GRADIENT_RATIO_TARGET:g}x the index",
+                "value": g["ratio"],
+                "threshold": W5_GRADIENT_RATIO_TARGET,
+                "met": g["ratio"] <= W5_GRADIENT_RATIO_TARGET,
+            }
+            for g in w5["gradients"]
+        ]
+    return rows
+
+
+def _w1_w3_targets(workloads: dict) -> list:
     rows = [
         {
             "target": (
@@ -109,6 +140,8 @@ def _grid_note(grid) -> str:
 def where_the_time_goes(workloads: dict) -> list:
     """Notes, from the run's own numbers, on the targets that are not met."""
     notes = []
+    if not {"W1", "W3", "W4"} <= set(workloads):
+        return notes
     w3 = workloads["W3"]
     profile = w3.get("profile")
     if w3["over_floor"] > W3_FLOOR_TARGET and profile:
@@ -179,6 +212,49 @@ def table_rows(results: dict) -> list:
     """Rows of the results table: (workload, case, jaxcal s, compile s, baseline s, speed-up,
     jaxcal MiB, baseline MiB, check)."""
     w = results["workloads"]
+    rows = _w1_to_w4_rows(w) if {"W1", "W2", "W3", "W4"} <= set(w) else []
+    if "W5" in w:
+        rows += _design_rows(w["W5"])
+    return rows
+
+
+def _design_rows(w5: dict) -> list:
+    """W5's rows: jaxcal alone (no baseline); the check column has what the row shows."""
+    better = {True: "higher", False: "lower"}
+    rows = [
+        (
+            "W5 plan",
+            f"optimise {p['criterion']}, N={w5['n_poses']}, {w5['steps']} Adam steps, {w5['starts']} starts, 5-DOF",
+            _s(p["jaxcal"]["median_s"]),
+            _s(p["jaxcal"]["compile_s"]),
+            "-",
+            "-",
+            "-",
+            "-",
+            f"{p['criterion']} best random {p['random_best']:.4g} -> {p['optimised']:.4g} "
+            f"({better[p['higher_is_better']]} is better)",
+        )
+        for p in w5["plans"]
+    ]
+    rows += [
+        (
+            "W5 gradient",
+            f"grad of {g['index']}",
+            _s(g["gradient_timing"]["median_s"]),
+            _s(g["gradient_timing"]["compile_s"]),
+            "-",
+            "-",
+            "-",
+            "-",
+            f"index {_s(g['index_timing']['median_s'])} s (compile {_s(g['index_timing']['compile_s'])} s); "
+            f"gradient {g['ratio']:.3g}x the index",
+        )
+        for g in w5["gradients"]
+    ]
+    return rows
+
+
+def _w1_to_w4_rows(w: dict) -> list:
     rows = [
         _timed_row("W1 Jacobian", f"N={case['n_poses']}, {case['n_params']} params", case,
                    f"FD dev {case['fd_deviation_relative']:.2g} of max|J|")
@@ -252,10 +328,22 @@ def _probe_line(probe) -> list:
 
 def _footnotes(results: dict) -> list:
     w = results["workloads"]
+    lines = ["Times: steady-state median (after a first, compiling call); compile = first - median."]
+    if {"W1", "W3", "W4"} <= set(w):
+        lines += _w1_to_w4_footnotes(w, results)
+    if "W5" in w:
+        lines.append(
+            "W5: jaxcal alone (the baseline has no design studies); the plan rows time "
+            "jaxcal.design.optimise_plan (random starts, the compiled Adam loop, the values), the "
+            f"gradient rows jax.grad of the jitted index ({w['W5']['n_targets']} targets)."
+        )
+    return lines
+
+
+def _w1_to_w4_footnotes(w: dict, results: dict) -> list:
     ours, theirs = (w["W1"]["cases"][0][side]["memory_method"] for side in ("jaxcal", "baseline"))
     extrapolated = " (*)" if w["W3"]["baseline"]["extrapolated"] else ""
     lines = [
-        "Times: steady-state median (after a first, compiling call); compile = first - median.",
         (
             "Memory: jaxcal = XLA's planned peak (arguments + outputs + temporaries of the "
             f"compiled program; '-' where not computed) / {ours} during one call; "
@@ -395,8 +483,8 @@ def scaling_figure(results: dict, path: str) -> None:
 
 
 def write_outputs(results: dict, directory: str) -> dict:
-    """Write ``results.json``, ``RESULTS.md`` and ``scaling.png`` into ``directory``;
-    returns their paths."""
+    """Write ``results.json``, ``RESULTS.md`` and ``scaling.png`` (where W4 ran) into
+    ``directory``; returns their paths."""
     os.makedirs(directory, exist_ok=True)
     paths = {
         "json": os.path.join(directory, "results.json"),
@@ -405,5 +493,8 @@ def write_outputs(results: dict, directory: str) -> dict:
     }
     _write_text(paths["json"], json.dumps(_jsonable(results), indent=2) + "\n")
     _write_text(paths["markdown"], markdown(results))
-    scaling_figure(results, paths["plot"])
+    if {"W3", "W4"} <= set(results["workloads"]):
+        scaling_figure(results, paths["plot"])
+    else:
+        del paths["plot"]
     return paths

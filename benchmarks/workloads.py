@@ -15,6 +15,11 @@ arrays. Times in s, memory in bytes.
   looping over the grid, and the floor, ``grid * iterations`` LAPACK SVDs of the same
   (N * 5, 33) shape in NumPy.
 - W4: scaling: W1 against N, W3 against the grid size.
+- W5: design studies (issue 12; jaxcal only, no baseline computes them): a measurement plan
+  optimised with optax (``design_poses`` poses, ``design_steps`` Adam steps from
+  ``design_starts`` random starts in one compiled call, 5-DOF, the 343 targets of the output
+  range), and the cost of the gradient of an index with respect to the poses (and of the
+  predicted error with respect to the design dimensions) against the index itself.
 
 "Exactly ``iterations`` updates": ``step_tolerance=0`` and ``divergence_factor=inf``, so no
 run stops early; the results record that every one made them.
@@ -65,6 +70,10 @@ class Settings:
       subset of the grid and the total is extrapolated (every grid point does the same work).
     - `profile`: also time the pieces (forward kinematics, batched Jacobian, batched SVD) that
       say where the time goes.
+    - `design_poses`, `design_steps`, `design_starts`: W5's plan optimisation;
+      `design_criteria` the criteria it is timed for, `gradient_criteria` those whose gradient
+      is timed against their value; `design_points_per_axis` the target grid (None: the
+      default, 7 per axis).
     - `seed`: of the poses, errors and noise.
     """
 
@@ -80,6 +89,12 @@ class Settings:
     min_timed_s: float = 0.5
     baseline_budget_s: float = 120.0
     profile: bool = True
+    design_poses: int = 30
+    design_steps: int = 200
+    design_starts: int = 8
+    design_criteria: tuple = ("o1", "error")
+    gradient_criteria: tuple = ("o1", "d", "error")
+    design_points_per_axis: int = None
     seed: int = 0
 
 
@@ -96,6 +111,12 @@ QUICK = Settings(
     min_timed_s=0.0,
     baseline_budget_s=2.0,
     profile=False,
+    design_poses=8,
+    design_steps=3,
+    design_starts=2,
+    design_criteria=("o1",),
+    gradient_criteria=("o1",),
+    design_points_per_axis=2,
 )
 
 
@@ -597,4 +618,70 @@ def scaling_workload(settings: Settings, jacobians: dict, sweep: dict) -> dict:
         "grid_baseline_note": (
             "baseline = grid size x W3's median time of one identification (linear by construction)"
         ),
+    }
+
+
+# W5
+
+
+def _value_and_gradient(settings: Settings, label: str, value, tasks) -> dict:
+    """The time of ``value(tasks)`` (a jitted scalar function) and of its gradient, and their ratio."""
+    index = _time(lambda: value(tasks), settings, "jax")
+    gradient_of = jax.jit(jax.grad(value))
+    gradient = _time(lambda: gradient_of(tasks), settings, "jax")
+    return {
+        "index": label,
+        "value": float(index["output"]),
+        "index_timing": _numbers(index),
+        "gradient_timing": _numbers(gradient),
+        "gradient_norm": float(jnp.linalg.norm(gradient["output"])),
+        "ratio": gradient["median_s"] / index["median_s"],
+    }
+
+
+def design_workload(settings: Settings) -> dict:
+    """W5: plan optimisation, and the gradient of an index against the index."""
+    from jaxcal import design
+
+    robot = _robot()
+    problem = design.design_problem(robot, dof=5, points_per_axis=settings.design_points_per_axis)
+    key = jax.random.PRNGKey(settings.seed)
+    n, steps, starts = settings.design_poses, settings.design_steps, settings.design_starts
+    plans = []
+    for criterion in settings.design_criteria:
+        timing = _time(lambda: design.optimise_plan(problem, n, criterion, steps, starts, key), settings, "jax",
+                       repeats=settings.sweep_repeats)
+        result = timing["output"]
+        plans.append({
+            "criterion": criterion,
+            "higher_is_better": bool(result.higher_is_better),
+            "random_best": float(result.random_best),
+            "optimised": float(result.value),
+            "jaxcal": _numbers(timing),
+        })
+    tasks = jaxcal.sample_tasks(robot, jax.random.PRNGKey(settings.seed + 1), n)
+    gradients = [
+        _value_and_gradient(settings, f"{c} wrt the {n} poses",
+                            jax.jit(lambda t, c=c: design.plan_criterion(problem, c, t)), tasks)
+        for c in settings.gradient_criteria
+    ]
+    if "error" in settings.gradient_criteria:
+        names = design.design_dimensions(robot)
+        values = jnp.asarray([float(getattr(robot, name)) for name in names])
+        gradients.append(_value_and_gradient(
+            settings, f"error wrt the {len(names)} design dimensions",
+            jax.jit(lambda v: design.structure_loss(problem, tasks, names, v)), values))
+    return {
+        "description": (
+            f"design studies: a plan of N={n} poses optimised with Adam, {steps} steps from {starts} "
+            f"random starts in one call (3-PRS, 5-DOF, {problem.targets.shape[0]} targets); the "
+            "gradient of an index against the index (jitted, steady state)"
+        ),
+        "n_poses": n,
+        "steps": steps,
+        "starts": starts,
+        "n_targets": int(problem.targets.shape[0]),
+        "n_identified": problem.n_identified,
+        "plans": plans,
+        "gradients": gradients,
     }

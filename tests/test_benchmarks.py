@@ -242,6 +242,8 @@ def test_timing_measures_steady_state_and_memory():
         (["--baseline-budget", "-3"], "--baseline-budget: expected a positive number"),
         (["--blas-threads", "0"], "--blas-threads: expected a whole number >= 1"),
         (["--fast"], "unrecognized arguments: --fast"),
+        (["--only", "W9"], "--only: expected workloads among W1, W2, W3, W4, W5"),
+        (["--only", "W4"], "--only: W4 reuses W1 and W3"),
     ],
 )
 def test_bad_arguments_are_refused_with_a_message(argv, message, capsys):
@@ -264,7 +266,8 @@ def test_out_must_be_a_folder(tmp_path, capsys):
 
 
 def test_quick_run_writes_results_table_and_plot(tmp_path, capsys):
-    assert main(["--quick", "--out", str(tmp_path), "--blas-threads", "default"]) == 0
+    # W5 has a test of its own (below).
+    assert main(["--quick", "--only", "W1,W2,W3,W4", "--out", str(tmp_path), "--blas-threads", "default"]) == 0
     printed = capsys.readouterr().out
     assert "W3 SVD floor" in printed and "Targets:" in printed
     results = json.loads((tmp_path / "results.json").read_text())
@@ -290,3 +293,22 @@ def test_quick_run_writes_results_table_and_plot(tmp_path, capsys):
     assert (tmp_path / "scaling.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = (tmp_path / "RESULTS.md").read_text()
     assert table.startswith("# Benchmark results") and "| W2 identify |" in table
+
+
+def test_quick_design_workload(tmp_path, capsys):
+    assert main(["--quick", "--only", "w5", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert "W5 plan" in printed and "W5 gradient" in printed and "W1" not in printed
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results["workloads"]) == {"W5"}
+    w5 = results["workloads"]["W5"]
+    (plan,) = w5["plans"]
+    assert plan["criterion"] == "o1" and plan["optimised"] > plan["random_best"]
+    assert plan["jaxcal"]["median_s"] > 0 and plan["jaxcal"]["compile_s"] >= 0
+    (gradient,) = w5["gradients"]
+    assert gradient["ratio"] == pytest.approx(
+        gradient["gradient_timing"]["median_s"] / gradient["index_timing"]["median_s"])
+    assert gradient["gradient_norm"] > 0
+    assert [t["target"].split()[0] for t in results["targets"]] == ["W5", "W5"]
+    assert not (tmp_path / "scaling.png").exists()  # W4's plot
+    assert "| W5 gradient |" in (tmp_path / "RESULTS.md").read_text()
