@@ -2,15 +2,20 @@
 exchange plan and random plans, each calibrated over the same T simulated machines (TSVD with
 GCV, and LS), for both models under 5- and 6-DOF measurement.
 
-    python docs/examples/design_validation.py [--trials 50] [--poses 20] [--out docs/design_validation.json]
+    python docs/examples/design_validation.py [--trials 50] [--poses 20] [--cases 3prs:5,...]
+        [--out docs/design_validation.json] [--merge]
 
-Prints a Markdown table per case and writes every figure to the JSON file. Which index predicts
+Prints a Markdown table per case and writes every figure to the JSON file and the tables to
+the Markdown file beside it (the same name, ``.md``). With ``--merge``, the cases already in
+the JSON file that this run does not redo are kept (so that cases can be run separately, with
+their own ``--poses``). Which index predicts
 the accuracy after calibration: Spearman's rank correlation, over the plans of one case, between
 the index (signed so that higher is better) and minus the median max position error.
 """
 
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -47,6 +52,10 @@ def case(model, dof, n_poses, trials, steps, starts, seed):
         result = design.optimise_plan(problem, n_poses, criterion, steps, starts, optimisation_key)
         timings[criterion] = time.perf_counter() - start
         plans[f"optimised_{criterion}"] = result.tasks
+        # Each criterion's optimiser is a program of its own, used once: dropped, so that the
+        # process does not run out of memory mappings (XLA's "LLVM compilation error: Cannot
+        # allocate memory", which ended a first run of the tracker's cases).
+        jax.clear_caches()
     plans["exchange_d"] = design.exchange_plan(problem, n_poses, "d").tasks
     rows = {}
     for name, tasks in plans.items():
@@ -64,6 +73,7 @@ def case(model, dof, n_poses, trials, steps, starts, seed):
                                   "indices": {k: float(np.median([r[k] for r in per_plan])) for k in INDEX_NAMES},
                                   **{m: design.error_distribution(run, m).as_dict() for m in ("before", "ls", "tsvd")}}
         print(f"  {model} {dof}-DOF random {size}: done", file=sys.stderr, flush=True)
+        jax.clear_caches()  # each size compiled its own pipeline
     same_size = [k for k, r in rows.items() if r["poses"] == n_poses]
     prediction = {}
     for method in ("ls", "tsvd"):
@@ -117,18 +127,28 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cases", default="3prs:5,3prs:6,ru-pus-prs:5,ru-pus-prs:6")
     parser.add_argument("--out", default="docs/design_validation.json")
+    parser.add_argument("--merge", action="store_true", help="keep the other cases already in --out")
     args = parser.parse_args(argv)
     jaxcal.configure()
     results = []
+    if args.merge and os.path.exists(args.out):
+        with open(args.out, encoding="utf-8") as handle:
+            results = json.load(handle)
     for item in args.cases.split(","):
         model, dof = item.split(":")
         start = time.perf_counter()
         result = case(model, int(dof), args.poses, args.trials, args.steps, args.starts, args.seed)
         result["seconds"] = time.perf_counter() - start
-        results.append(result)
+        same = [i for i, r in enumerate(results) if (r["model"], r["dof"]) == (model, int(dof))]
+        if same:
+            results[same[0]] = result
+        else:
+            results.append(result)
         print(markdown(result), flush=True)
         with open(args.out, "w", encoding="utf-8") as handle:
             json.dump(results, handle, indent=1, default=float)
+        with open(os.path.splitext(args.out)[0] + ".md", "w", encoding="utf-8") as handle:
+            handle.write("\n".join(markdown(r) for r in results))
 
 
 if __name__ == "__main__":
