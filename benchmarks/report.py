@@ -29,7 +29,8 @@ def targets(workloads: dict) -> list:
         rows += [
             {
                 "target": (
-                    f"W5 plan optimisation ({plan['criterion']}, N={w5['n_poses']}, {w5['steps']} steps, "
+                    f"W5 plan optimisation ({plan['criterion']}, N={w5['n_poses']}, "
+                    f"{w5['steps']} steps, "
                     f"{w5['starts']} starts) <= {W5_OPTIMISATION_TARGET_S:g} s steady state"
                 ),
                 "value": plan["jaxcal"]["median_s"],
@@ -224,15 +225,20 @@ def _design_rows(w5: dict) -> list:
     rows = [
         (
             "W5 plan",
-            f"optimise {p['criterion']}, N={w5['n_poses']}, {w5['steps']} Adam steps, {w5['starts']} starts, 5-DOF",
+            (
+                f"optimise {p['criterion']}, N={w5['n_poses']}, {w5['steps']} Adam steps, "
+                f"{w5['starts']} starts, 5-DOF"
+            ),
             _s(p["jaxcal"]["median_s"]),
             _s(p["jaxcal"]["compile_s"]),
             "-",
             "-",
             "-",
             "-",
-            f"{p['criterion']} best random {p['random_best']:.4g} -> {p['optimised']:.4g} "
-            f"({better[p['higher_is_better']]} is better)",
+            (
+                f"{p['criterion']} best random {p['random_best']:.4g} -> {p['optimised']:.4g} "
+                f"({better[p['higher_is_better']]} is better)"
+            ),
         )
         for p in w5["plans"]
     ]
@@ -246,8 +252,11 @@ def _design_rows(w5: dict) -> list:
             "-",
             "-",
             "-",
-            f"index {_s(g['index_timing']['median_s'])} s (compile {_s(g['index_timing']['compile_s'])} s); "
-            f"gradient {g['ratio']:.3g}x the index",
+            (
+                f"index {_s(g['index_timing']['median_s'])} s "
+                f"(compile {_s(g['index_timing']['compile_s'])} s); "
+                f"gradient {g['ratio']:.3g}x the index"
+            ),
         )
         for g in w5["gradients"]
     ]
@@ -328,7 +337,9 @@ def _probe_line(probe) -> list:
 
 def _footnotes(results: dict) -> list:
     w = results["workloads"]
-    lines = ["Times: steady-state median (after a first, compiling call); compile = first - median."]
+    lines = [
+        "Times: steady-state median (after a first, compiling call); compile = first - median."
+    ]
     if {"W1", "W3", "W4"} <= set(w):
         lines += _w1_to_w4_footnotes(w, results)
     if "W5" in w:

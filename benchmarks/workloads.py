@@ -625,7 +625,8 @@ def scaling_workload(settings: Settings, jacobians: dict, sweep: dict) -> dict:
 
 
 def _value_and_gradient(settings: Settings, label: str, value, tasks) -> dict:
-    """The time of ``value(tasks)`` (a jitted scalar function) and of its gradient, and their ratio."""
+    """The time of ``value(tasks)`` (a jitted scalar function) and of its gradient, and their
+    ratio."""
     index = _time(lambda: value(tasks), settings, "jax")
     gradient_of = jax.jit(jax.grad(value))
     gradient = _time(lambda: gradient_of(tasks), settings, "jax")
@@ -649,8 +650,12 @@ def design_workload(settings: Settings) -> dict:
     n, steps, starts = settings.design_poses, settings.design_steps, settings.design_starts
     plans = []
     for criterion in settings.design_criteria:
-        timing = _time(lambda: design.optimise_plan(problem, n, criterion, steps, starts, key), settings, "jax",
-                       repeats=settings.sweep_repeats)
+        timing = _time(
+            lambda c=criterion: design.optimise_plan(problem, n, c, steps, starts, key),
+            settings,
+            "jax",
+            repeats=settings.sweep_repeats,
+        )
         result = timing["output"]
         plans.append({
             "criterion": criterion,
