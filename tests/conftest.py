@@ -1,11 +1,21 @@
 """Shared fixtures: the two models, their nominal parameters, and random parameter errors."""
 
+import os
+import tempfile
+
 import jax
 import pytest
 
 import jaxcal
 
-jaxcal.configure()
+# One persistent compilation cache for the whole test run, shared by the xdist workers and by
+# the modules after each one drops its compiled programs (below): a program compiled once
+# (the tracker's two-stage identification, say) is loaded, not compiled, the next time. Keyed
+# by JAX on the program and the versions, so a cache left by an earlier run is safe to reuse.
+TEST_CACHE = os.environ.get("JAXCAL_TEST_CACHE_DIR") or os.path.join(
+    tempfile.gettempdir(), f"jaxcal-test-cache-{os.getuid()}"
+)
+jaxcal.configure(compilation_cache=TEST_CACHE)
 
 MODEL_NAMES = ("3prs", "ru-pus-prs")
 

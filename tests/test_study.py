@@ -20,8 +20,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def reproduction(tmp_path_factory):
     # The installed command, in a process of its own (the study compiles many programs).
     directory = tmp_path_factory.mktemp("reproduction")
-    result = subprocess.run([shutil.which("jaxcal"), "reproduce", "--quick", "--out", str(directory), "--json"],
-                            capture_output=True, text=True, timeout=1200)
+    # Four realisations: the pipeline and its report, not the verdicts (which need the default's 24).
+    result = subprocess.run([shutil.which("jaxcal"), "reproduce", "--quick", "--trials", "4", "--out", str(directory),
+                             "--json"], capture_output=True, text=True, timeout=1200)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "writing report.md" in result.stderr  # the stages report their progress
     return directory
