@@ -7,15 +7,11 @@ from .._errors import JaxcalInputError
 from ._common import ComputationFailed, emit, error_line, model
 
 
-def simulate(args) -> None:
-    import jax
-
-    import jaxcal
+def check_simulation_options(args) -> None:
+    """The checks every ``jaxcal simulate`` makes before computing: error and noise sizes
+    ``>= 0``, two distinct output files, both writable."""
     from .._io import check_output_path
 
-    manipulator = model(args)
-    if args.poses < 1:
-        raise JaxcalInputError(f"--poses must be a positive integer, got {args.poses}")
     for option in ("length_error", "angle_error", "position_std", "orientation_std"):
         value = getattr(args, option)
         if value is not None and not value >= 0:
@@ -24,6 +20,17 @@ def simulate(args) -> None:
         raise JaxcalInputError("--out and --truth name the same file")
     for path in (args.out, args.truth):
         check_output_path(path, args.force)
+
+
+def simulate(args) -> None:
+    import jax
+
+    import jaxcal
+
+    manipulator = model(args)
+    if args.poses < 1:
+        raise JaxcalInputError(f"--poses must be a positive integer, got {args.poses}")
+    check_simulation_options(args)
     measurement = jaxcal.Measurement(
         dof=args.dof,
         position_std=5e-6 if args.position_std is None else args.position_std,

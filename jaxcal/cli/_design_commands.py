@@ -1,7 +1,6 @@
 """``jaxcal design poses``, ``jaxcal design structure`` and ``jaxcal simulate --plan``: design
 studies (:mod:`jaxcal.design`) on the command line."""
 
-import os
 
 from .._errors import JaxcalInputError
 from ._common import ComputationFailed, emit, model
@@ -205,19 +204,13 @@ def _simulate_plan(args) -> None:
 
     import jaxcal
     from .. import design
-    from .._io import check_output_path
 
     manipulator = model(args)
     if args.poses is not None:
         raise JaxcalInputError("--poses and --plan exclude each other: a plan sets the poses")
-    for option in ("length_error", "angle_error", "position_std", "orientation_std"):
-        value = getattr(args, option)
-        if value is not None and not value >= 0:
-            raise JaxcalInputError(f"--{option.replace('_', '-')} must be >= 0")
-    if os.path.abspath(args.out) == os.path.abspath(args.truth):
-        raise JaxcalInputError("--out and --truth name the same file")
-    for path in (args.out, args.truth):
-        check_output_path(path, args.force)
+    from ._calibration_commands import check_simulation_options
+
+    check_simulation_options(args)
     tasks, metadata = design.read_plan(args.plan, manipulator)
     dof = args.dof
     if dof is None:
