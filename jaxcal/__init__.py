@@ -13,7 +13,17 @@ from ._compensation_table import CompensationTable, InterpolationError, compensa
 from ._config import configure, enable_compilation_cache
 from ._data import CalibrationData
 from ._errors import IdentificationError, JaxcalError, JaxcalInputError
-from ._evaluation import OutputErrors, OutputErrorStatistics, output_error_statistics, output_errors
+from ._evaluation import OutputErrors, OutputErrorStatistics, output_error_statistics, output_errors, rigid_alignment
+from ._frames import (
+    FramedParameters,
+    MeasurementFrames,
+    MeasurementSetup,
+    datum_true_parameters,
+    frame_values,
+    gauge_directions,
+    initial_alignment,
+    measurement_setup,
+)
 from ._identifiability import (
     RANK_RTOL,
     EliminatedParameter,
@@ -67,7 +77,7 @@ from ._prior import prior_standard_deviations
 from ._problem import CalibrationProblem, Linearisation
 from ._robust import OUTLIER_WEIGHT, PoseResiduals, RobustLoss, pose_residuals
 from ._rotation import angles_from_rotation, rotation_from_angles
-from ._simulation import ANGLE_ERROR, LENGTH_ERROR, perturb_parameters, simulate_measurements
+from ._simulation import ANGLE_ERROR, LENGTH_ERROR, perturb_parameters, plant_blunders, simulate_measurements
 from ._stages import Staged, refined_problem, second_stage, second_stage_batch
 from ._solvers import AbstractSolver, LeastSquares, LinearStep, Ridge, StackedSolver, TruncatedSVD, stack_solvers
 from ._uncertainty import Correlation, ParameterUncertainty, parameter_uncertainty
@@ -87,6 +97,7 @@ __all__ = [
     "Correlation",
     "EliminatedParameter",
     "ForwardKinematicsResult",
+    "FramedParameters",
     "Hexapod",
     "IdentifiabilityReport",
     "IdentificationError",
@@ -104,6 +115,8 @@ __all__ = [
     "MODELS",
     "Measurement",
     "MeasurementFile",
+    "MeasurementFrames",
+    "MeasurementSetup",
     "OUTLIER_WEIGHT",
     "OutputErrorStatistics",
     "OutputErrors",
@@ -135,20 +148,25 @@ __all__ = [
     "compensation_table",
     "concatenate_problems",
     "configure",
+    "datum_true_parameters",
     "default_grid",
     "enable_compilation_cache",
     "flatten_parameters",
     "forward_kinematics",
+    "frame_values",
+    "gauge_directions",
     "generic_base_indices",
     "get_model",
     "identifiability",
     "identification_jacobian",
     "identify",
     "identify_batch",
+    "initial_alignment",
     "interpolate",
     "interpolation_error",
     "inverse_kinematics",
     "make_solver",
+    "measurement_setup",
     "model_identifiability",
     "models",
     "output_error_statistics",
@@ -159,6 +177,7 @@ __all__ = [
     "parameters_as_dict",
     "parameters_from_dict",
     "perturb_parameters",
+    "plant_blunders",
     "pose_residuals",
     "predict_measurements",
     "prior_standard_deviations",
@@ -171,6 +190,7 @@ __all__ = [
     "repeat_problem",
     "resolve_identified",
     "resolve_second_stage",
+    "rigid_alignment",
     "rotation_from_angles",
     "rule_curves",
     "sample_tasks",

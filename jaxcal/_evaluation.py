@@ -134,6 +134,28 @@ def pose_errors(target_pose, achieved_pose, tool_point):
     return jnp.linalg.norm(p_achieved - p_target), orientation, tilt, spin
 
 
+def rigid_alignment(source, target, ok):
+    """``(rotation (3, 3), translation (3,))`` of the rigid motion that brings the points
+    ``source`` (N, 3) closest to ``target`` (N, 3) in least squares, over the rows ``ok`` (N,)
+    (Kabsch: the SVD of the centred cross-covariance, reflections excluded)."""
+    weight = ok / jnp.maximum(jnp.sum(ok), 1)
+    source_mean, target_mean = weight @ source, weight @ target
+    covariance = ((source - source_mean) * weight[:, None]).T @ (target - target_mean)
+    u, _, vt = jnp.linalg.svd(covariance)
+    flip = jnp.sign(jnp.linalg.det(vt.T @ u.T))
+    rotation = vt.T @ jnp.diag(jnp.array([1.0, 1.0, flip])) @ u.T
+    return rotation, target_mean - rotation @ source_mean
+
+
+def _moved(pose, rotation, translation, tool_point):
+    """The pose (6,) whose tool point and orientation are those of ``pose`` moved rigidly."""
+    from ._rotation import angles_from_rotation
+
+    r = rotation @ rotation_from_angles(pose[3:])
+    point = rotation @ (pose[:3] + rotation_from_angles(pose[3:]) @ tool_point) + translation
+    return jnp.concatenate([point - r @ tool_point, angles_from_rotation(r)])
+
+
 @eqx.filter_jit
 def output_errors(
     manipulator: AbstractManipulator,
@@ -141,6 +163,7 @@ def output_errors(
     true_params: AbstractParameters,
     targets,
     tool_point=None,
+    align: bool = False,
 ) -> OutputErrors:
     """Output errors when ``model_params`` drives the real machine ``true_params``.
 
@@ -149,6 +172,11 @@ def output_errors(
     - `targets`: (N, n_task) target task coordinates (m, rad).
     - `tool_point`: (3,) point in the platform frame, m; the model's ``measurement_point``
       by default.
+    - `align`: measure the errors after the rigid motion that best brings the achieved tool
+      points onto the targets' (:func:`rigid_alignment` over the targets reached): what is
+      left once a part set-up has fixed the frame. The errors of a model whose base frame the
+      measurements could not fix (measured in an instrument's frame, see
+      :mod:`jaxcal._frames`) are judged so.
     """
     if tool_point is None:
         tool_point = manipulator.measurement_point
@@ -157,7 +185,17 @@ def output_errors(
     # The model's solution is close to the real machine's: a warm start for its Newton solve.
     fk = forward_kinematics(manipulator, true_params, ik.actuators, ik.configuration)
     ok = ik.converged & ik.within_stroke & fk.converged
-    errors = jax.vmap(lambda t, a: pose_errors(t, a, tool_point))(ik.pose, fk.pose)
+    achieved = fk.pose
+    if align:
+        def point(pose):
+            return _tool(pose, tool_point)[0]
+
+        def points(poses):  # targets not reached take no part (and may be NaN)
+            return jnp.where(ok[:, None], jax.vmap(point)(poses), 0.0)
+
+        rotation, translation = rigid_alignment(points(achieved), points(ik.pose), ok)
+        achieved = jax.vmap(lambda pose: _moved(pose, rotation, translation, tool_point))(achieved)
+    errors = jax.vmap(lambda t, a: pose_errors(t, a, tool_point))(ik.pose, achieved)
     return OutputErrors(*(jnp.where(ok, e, jnp.nan) for e in errors), ok)
 
 

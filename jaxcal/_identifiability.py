@@ -237,7 +237,8 @@ def model_identifiability(
     if params is None:
         params = manipulator.nominal_parameters()
     tasks = sample_tasks(manipulator, jax.random.PRNGKey(seed), int(n_poses))
-    ik = inverse_kinematics(manipulator, params, tasks)
+    commanded = manipulator.commanded
+    ik = inverse_kinematics(commanded, params if commanded is manipulator else commanded.nominal_parameters(), tasks)
     if not bool((ik.converged & ik.within_stroke).all()):
         raise JaxcalError(f"inverse kinematics of {manipulator.name} failed at some drawn pose")
     jac = identification_jacobian(manipulator, params, ik.actuators, measurement)
@@ -264,7 +265,8 @@ def _six_dof_jacobian(manipulator: AbstractManipulator, n_poses: int, seed: int,
     if generic:
         params = perturb_parameters(params, jax.random.PRNGKey(GENERIC_SEED))
     tasks = sample_tasks(manipulator, jax.random.PRNGKey(seed), n_poses)
-    q = inverse_kinematics(manipulator, manipulator.nominal_parameters(), tasks).actuators
+    commanded = manipulator.commanded
+    q = inverse_kinematics(commanded, commanded.nominal_parameters(), tasks).actuators
     six = Measurement(dof=6, tool_point=manipulator.measurement_point)
     return identification_jacobian(manipulator, params, q, six)
 
@@ -284,12 +286,18 @@ def base_parameter_indices(
     """Flat indices of the base (identifiable) parameter set of the complete model.
 
     Computed at the nominal geometry from ``n_poses`` random poses under ``dof``-DOF
-    measurement at the model's ``measurement_point`` (see :func:`identifiability`). The
+    measurement at the model's ``measurement_point`` (see :func:`identifiability`), among the
+    parameters that are not :attr:`~jaxcal.AbstractManipulator.gauge_parameters`, which are
+    then added (their duplicated freedoms are the datum's to fix). The
     reference study identifies the 6-DOF base set whatever is measured; pass the ``dof``
     actually measured for that measurement's own base set.
     """
     rows = _measured_rows(manipulator, dof, n_poses, seed, generic=False)
-    return identifiability(rows, parameter_names(manipulator.nominal_parameters())).base_indices
+    names = parameter_names(manipulator.nominal_parameters())
+    gauge = tuple(manipulator.gauge_parameters)
+    others = [j for j in range(len(names)) if j not in gauge]
+    report = identifiability(rows[:, others], [names[j] for j in others])
+    return tuple(sorted({others[k] for k in report.base_indices} | set(gauge)))
 
 
 @functools.lru_cache(maxsize=32)
@@ -304,16 +312,18 @@ def generic_base_indices(
     nominal geometry is not special; larger where the design hides parameters that a real
     machine shows (the tracker: 29 at the nominal geometry, 35 at a generic one).
     """
-    rows = _measured_rows(manipulator, dof, n_poses, seed, generic=True)
+    gauge = tuple(manipulator.gauge_parameters)
+    rows = np.array(_measured_rows(manipulator, dof, n_poses, seed, generic=True))
+    rows[:, list(gauge)] = 0.0  # chosen among the others, then added (see base_parameter_indices)
     normalised = rows / np.where(np.linalg.norm(rows, axis=0) > 0, np.linalg.norm(rows, axis=0), 1.0)
     singular_values = np.linalg.svd(normalised, compute_uv=False)
     rank = int(np.sum(singular_values > RANK_RTOL * singular_values[0]))
-    first = tuple(int(i) for i in first)
+    first = tuple(int(i) for i in first if i not in gauge)
     basis, _ = np.linalg.qr(normalised[:, list(first)])
     residual = normalised - basis @ (basis.T @ normalised)
     residual[:, list(first)] = 0.0
     extra = _pivot_order(residual, max(rank - len(first), 0))
-    return tuple(sorted(set(first) | set(extra)))
+    return tuple(sorted(set(first) | set(extra) | set(gauge)))
 
 
 #: How :class:`jaxcal.CalibrationProblem` can be told which parameters to identify.

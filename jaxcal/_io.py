@@ -4,7 +4,10 @@ Measurement CSV (one pose per row)::
 
     # jaxcal measurements                      <- comment lines start with '#', anywhere
     # model: 3prs                              <- optional; checked against --model
-    # measurement_point_m: 0.0, 0.0, -0.1     <- optional; measured point, platform frame
+    # frame: base                             <- optional; 'base' or 'instrument' (see below)
+    # measurement_point_m: 0.0, 0.0, -0.1     <- optional; measured point, platform frame,
+                                                  or 'unknown' (identified)
+    # measurement_point_std_m: 0.002          <- optional; its std (1 or 3 numbers): identified
     # position_std_m: 5e-06                    <- optional; noise std for the weighting
     # orientation_std_rad: 2e-05               <- optional
     q0[m],q1[m],q2[m],x[m],y[m],z[m],alpha[rad],beta[rad],weight
@@ -53,7 +56,10 @@ MEASUREMENT_FORMAT = """Measurement CSV (one pose per row):
 
     # jaxcal measurements                      <- comment lines start with '#', anywhere
     # model: 3prs                              <- optional; checked against --model
-    # measurement_point_m: 0.0, 0.0, -0.1     <- optional; measured point, platform frame
+    # frame: base                             <- optional; 'base' or 'instrument' (see below)
+    # measurement_point_m: 0.0, 0.0, -0.1     <- optional; measured point, platform frame,
+                                                  or 'unknown' (identified)
+    # measurement_point_std_m: 0.002          <- optional; its std (1 or 3 numbers): identified
     # position_std_m: 5e-06                    <- optional; noise std for the weighting
     # orientation_std_rad: 2e-05               <- optional
     q0[m],q1[m],q2[m],x[m],y[m],z[m],alpha[rad],beta[rad],weight
@@ -67,6 +73,12 @@ MEASUREMENT_FORMAT = """Measurement CSV (one pose per row):
 - The measured DOF follow from the pose columns present: x, y, z (3-DOF); plus alpha, beta
   (5-DOF); plus gamma (6-DOF). Angles: R = Rx(alpha) Ry(beta) Rz(gamma).
 - Comma-separated, UTF-8 (a byte-order mark, as spreadsheets write, is accepted).
+- Frames: '# frame: base' (the default) says the poses are in the manipulator's base frame;
+  '# frame: instrument' that they are in the instrument's own frame (a laser tracker's), whose
+  transform to the base frame is identified with the geometry. '# measurement_point_m:
+  unknown' identifies the measured point (a reflector, a probe) too; numbers with
+  '# measurement_point_std_m:' identify it with that prior. The base frame is then fixed by a
+  datum (see jaxcal/_frames.py and the README).
 """
 
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
@@ -389,17 +401,60 @@ class MeasurementFile(NamedTuple):
                 raise JaxcalInputError(f"{self.path}: '# {key}:' must be a positive number, got {value}")
             return value
 
-        point = manipulator.measurement_point
-        if "measurement_point_m" in self.metadata:
-            point = tuple(parse_floats(self.metadata["measurement_point_m"], f"{self.path}: '# measurement_point_m:'"))
-            if len(point) != 3:
-                raise JaxcalInputError(f"{self.path}: '# measurement_point_m:' needs 3 numbers (m), got {len(point)}")
+        _, point, _ = self.frames(manipulator)
+        if point is None:  # identified (jaxcal.measurement_setup): the model's point to start from
+            point = manipulator.measurement_point
         return Measurement(
             dof=self.dof,
             position_std=number("position_std_m", position_std, 5e-6),
             orientation_std=number("orientation_std_rad", orientation_std, 2e-5),
             tool_point=point,
         )
+
+
+    def frames(self, manipulator) -> tuple:
+        """``(frame, point, point_std)`` of the file's header: ``"base"`` or ``"instrument"``;
+        the measured point (3 numbers, m; the model's ``measurement_point`` when the header has
+        none), or None where it is ``unknown``; its std (3 numbers, m) or None."""
+        return _frame_header(self.path, self.metadata, manipulator)
+
+
+#: The values of a measurement file's ``# frame:`` header.
+FRAMES = ("base", "instrument")
+
+
+def _frame_header(path, metadata, manipulator) -> tuple:
+    frame = metadata.get("frame", "base").strip()
+    if frame not in FRAMES:
+        raise JaxcalInputError(f"{path}: '# frame:' is {frame!r}; it must be 'base' or 'instrument'")
+    point = tuple(manipulator.measurement_point)
+    text = metadata.get("measurement_point_m")
+    if text is not None:
+        if text.strip().lower() == "unknown":
+            point = None
+        else:
+            try:
+                point = tuple(parse_floats(text, f"{path}: '# measurement_point_m:'"))
+            except JaxcalInputError:
+                raise JaxcalInputError(
+                    f"{path}: '# measurement_point_m:' is {text.strip()!r}; it must be 3 numbers (m) or 'unknown'"
+                ) from None
+            if len(point) != 3:
+                raise JaxcalInputError(
+                    f"{path}: '# measurement_point_m:' needs 3 numbers (m) or 'unknown', got {len(point)} numbers"
+                )
+    std = metadata.get("measurement_point_std_m")
+    if std is not None:
+        if point is None:
+            raise JaxcalInputError(
+                f"{path}: '# measurement_point_std_m:' needs a '# measurement_point_m:' of 3 numbers to be the std of "
+                "(an 'unknown' point has no prior)"
+            )
+        values = parse_floats(std, f"{path}: '# measurement_point_std_m:'")
+        if len(values) not in (1, 3) or not all(v > 0 for v in values):
+            raise JaxcalInputError(f"{path}: '# measurement_point_std_m:' must be 1 or 3 positive numbers (m), got {std.strip()!r}")
+        std = tuple(values * 3 if len(values) == 1 else values)
+    return frame, point, std
 
 
 def parse_floats(text: str, what: str) -> list:
@@ -482,6 +537,7 @@ def read_measurements(path: str, manipulator) -> MeasurementFile:
     if bad_weight.size:
         r = bad_weight[0]
         raise JaxcalInputError(f"{path}: row {r + 1} (line {data_rows[r][0]}): weight must be positive")
+    _frame_header(path, metadata, manipulator)  # refused now, not after a computation
     measured = values[:, [names.index(n) for n in components]]
     data = CalibrationData(actuators, measured, weights)
     return MeasurementFile(path, data, _DOF_BY_COMPONENTS[components], metadata, tuple(line for line, _ in data_rows))
@@ -507,11 +563,16 @@ def read_targets(path: str, manipulator) -> np.ndarray:
 
 
 def measurement_csv(manipulator, measurement, data: CalibrationData, extra_metadata=None) -> str:
-    """Text of a measurement CSV (SI units) of ``data``."""
+    """Text of a measurement CSV (SI units) of ``data``; ``extra_metadata`` may set
+    ``"frame"`` and ``"measurement_point_m"`` (e.g. ``"unknown"``), written in their places."""
     out = io.StringIO()
     out.write("# jaxcal measurements (SI units: m, rad; R = Rx(alpha) Ry(beta) Rz(gamma))\n")
     out.write(f"# model: {manipulator.name}\n")
-    out.write("# measurement_point_m: " + ", ".join(repr(float(v)) for v in measurement.tool_point) + "\n")
+    extra_metadata = dict(extra_metadata or {})
+    point = extra_metadata.pop("measurement_point_m", ", ".join(repr(float(v)) for v in measurement.tool_point))
+    if "frame" in extra_metadata:
+        out.write(f"# frame: {extra_metadata.pop('frame')}\n")
+    out.write(f"# measurement_point_m: {point}\n")
     out.write(f"# position_std_m: {measurement.position_std!r}\n")
     out.write(f"# orientation_std_rad: {measurement.orientation_std!r}\n")
     for key, value in (extra_metadata or {}).items():
@@ -849,9 +910,34 @@ def result_payload(problem, calibration, uncertainty, lines=None, **sources) -> 
     payload |= {
         "units": dict(zip(parameter_names(identification.params), parameter_units(identification.params))),
     }
+    params = identification.params
+    frames = _frames_payload(problem, params)
+    if frames is not None:
+        payload["measurement_frames"] = frames
+        params = params.geometry  # in the base frame: what evaluate, compensate and export read
     key = "identified_parameters" if diagnostics["converged"] else "best_iterate_parameters"
-    payload[key] = parameters_as_dict(identification.params)
+    payload[key] = parameters_as_dict(params)
     return payload
+
+
+def _frames_payload(problem, params):
+    """``result.json``'s ``"measurement_frames"`` where the problem identified them, else None."""
+    from ._frames import FramedParameters, frame_values
+
+    if not isinstance(params, FramedParameters):
+        return None
+    frames = problem.manipulator
+    return {
+        "frame": "instrument" if frames.instrument else "base",
+        "target_point": "identified" if frames.target is not None else "known",
+        **frame_values(params),
+        "datum": (
+            f"{0 if problem.datum_rows is None else int(problem.datum_rows.shape[0])} inner constraints: of the "
+            "parameters that explain the measurements equally, the geometry closest to the nominal one in tolerance "
+            "units (0.1 mm, 1 mrad) defines the base frame; the data fix it only to within the weakest geometric "
+            "combinations, so judge the result with jaxcal evaluate --align"
+        ),
+    }
 
 
 def write_result(path, problem, calibration, uncertainty, force: bool = False, lines=None, **sources) -> None:

@@ -81,6 +81,26 @@ class AbstractManipulator(eqx.Module):
         del configuration, actuators, params
         return True
 
+    @property
+    def commanded(self) -> "AbstractManipulator":
+        """The manipulator whose inverse kinematics gives the actuator commands for task
+        coordinates: this one; for :class:`jaxcal.MeasurementFrames`, whose pose is what the
+        instrument sees, the manipulator it wraps."""
+        return self
+
+    @property
+    def gauge_parameters(self) -> tuple:
+        """Flat indices of parameters that duplicate freedoms of the others by construction
+        (ascending; empty by default).
+
+        :class:`jaxcal.MeasurementFrames` lists its frame parameters here: an instrument
+        transform and a rigid motion of the whole base have the same effect. The base-set
+        selection (:func:`jaxcal.base_parameter_indices`) chooses among the other parameters and
+        adds these; a :class:`jaxcal.CalibrationProblem` then fixes the freedoms they duplicate
+        by datum constraints (see :mod:`jaxcal._frames`).
+        """
+        return ()
+
     def inverse_kinematics_guess(self, task, params):
         """Starting point ``(configuration, actuators)`` for inverse kinematics at ``task``.
 

@@ -43,10 +43,20 @@ def parameter_names(params: AbstractParameters) -> list:
 
     A field ``base_point`` of shape (3, 3) with labels ``("x", "y", "z")`` gives
     ``base_point[0].x, base_point[0].y, ..., base_point[2].z``.
+
+    A field that is itself an :class:`AbstractParameters` (the manipulator's geometry inside
+    :class:`jaxcal.FramedParameters`) contributes its own names, unprefixed; a field that is
+    None contributes none (it is no leaf of the pytree either).
     """
     names = []
     for field in dataclasses.fields(params):
-        shape = np.shape(getattr(params, field.name))
+        value = getattr(params, field.name)
+        if value is None:
+            continue
+        if isinstance(value, AbstractParameters):
+            names.extend(parameter_names(value))
+            continue
+        shape = np.shape(value)
         labels = type(params).component_labels.get(field.name)
         for index in np.ndindex(shape):
             if labels is not None:
@@ -62,7 +72,13 @@ def parameter_units(params: AbstractParameters) -> list:
     """Unit (``"m"`` or ``"rad"``) of each entry of the flat parameter vector."""
     units = []
     for field in dataclasses.fields(params):
-        size = int(np.size(getattr(params, field.name)))
+        value = getattr(params, field.name)
+        if value is None:
+            continue
+        if isinstance(value, AbstractParameters):
+            units.extend(parameter_units(value))
+            continue
+        size = int(np.size(value))
         units.extend([type(params).units[field.name]] * size)
     return units
 

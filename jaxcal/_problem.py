@@ -91,11 +91,50 @@ def _weighted_rows(manipulator, measurement, data, params, identified, configura
     return jacobian, residual, jnp.all(jac.converged), jac.configuration
 
 
-def _with_prior_rows(jacobian, residual, x, prior_rows):
-    """The linearisation with the prior's rows ``diag(prior_rows) x ~= 0`` appended."""
-    if prior_rows is None:
-        return jacobian, residual
-    return jnp.concatenate([jacobian, jnp.diag(prior_rows)]), jnp.concatenate([residual, -prior_rows * x])
+def _with_prior_rows(jacobian, residual, x, prior_rows, datum_rows=None):
+    """The linearisation with the prior's rows ``diag(prior_rows) x ~= 0`` and the datum's
+    ``datum_rows x = 0`` appended (either may be None)."""
+    if prior_rows is not None:
+        jacobian, residual = jnp.concatenate([jacobian, jnp.diag(prior_rows)]), jnp.concatenate([residual, -prior_rows * x])
+    if datum_rows is not None:
+        jacobian, residual = jnp.concatenate([jacobian, datum_rows]), jnp.concatenate([residual, -datum_rows @ x])
+    return jacobian, residual
+
+
+#: The datum's units of a geometric deviation (m, rad): those of the tolerances a real machine
+#: is built to, and of the errors jaxcal simulates (0.1 mm, 1 mrad).
+DATUM_LENGTH_UNIT, DATUM_ANGLE_UNIT = 1e-4, 1e-3
+
+
+def datum_metric(units, index):
+    """(len(index),) weights ``1 / unit^2`` of the flat parameters ``index`` (units: the flat
+    ``"m"`` / ``"rad"`` list): the datum's measure of a geometry's deviation."""
+    return np.asarray([1.0 / (DATUM_LENGTH_UNIT if units[i] == "m" else DATUM_ANGLE_UNIT) ** 2 for i in index])
+
+
+def _datum_rows(manipulator, identified, reference, jacobian, column_scale):
+    """(k, n) orthonormal rows ``C`` of the datum ``C x = 0`` that fixes the k freedoms the
+    identified gauge parameters duplicate, or None where there are none.
+
+    The freedoms are the k directions ``G`` (n, k) in which the column-scaled Jacobian at the
+    start is smallest (null: k = the number of identified gauge parameters). Among the
+    parameters equivalent to the solution along them, the datum takes the one whose geometric
+    (non-gauge) parameters deviate least from the reference in tolerance units
+    (:func:`datum_metric`): ``G_geo^T W (p - p_ref)_geo = 0``, the inner constraints of
+    free-network adjustment. The data cannot see these directions, so the rows change nothing
+    else the identification finds.
+    """
+    gauge = set(manipulator.gauge_parameters)
+    is_gauge = np.asarray([i in gauge for i in identified])
+    k = int(is_gauge.sum())
+    if k == 0:
+        return None
+    weights = datum_metric(parameter_units(reference), identified)
+    _, _, vt = jnp.linalg.svd(jacobian, full_matrices=False)
+    directions = vt[-k:].T  # (n, k), in x coordinates; p - p_ref = x / D
+    metric = jnp.where(jnp.asarray(is_gauge), 0.0, jnp.asarray(weights) / column_scale**2)
+    q, _ = jnp.linalg.qr(directions * metric[:, None])
+    return q.T
 
 
 class CalibrationProblem(eqx.Module):
@@ -133,11 +172,17 @@ class CalibrationProblem(eqx.Module):
     linearisation is kept (``initial``) and is the first step of every identification of the
     problem, so a sweep over solvers computes it once for the whole grid.
 
+    Where the identified set holds :attr:`~jaxcal.AbstractManipulator.gauge_parameters` (the
+    instrument transform and target point of :class:`jaxcal.MeasurementFrames`), the freedoms
+    they duplicate are fixed by datum rows appended to every linearisation (``datum_rows``; see
+    :mod:`jaxcal._frames`).
+
     **Fields:** `manipulator`, `measurement`, `data`, `identified` (ascending tuple of flat
     indices), `second_stage` (tuple, possibly empty), `reference`, `start` ((n,)
     coordinates), `column_scale` ((n,) D), `initial` (the :class:`Linearisation` at the start),
     `robust` (a :class:`jaxcal.RobustLoss` or None), `prior_precision` ((n_params,) ``1 /
-    sigma`` of every flat parameter, 0 where it has no prior, or None).
+    sigma`` of every flat parameter, 0 where it has no prior, or None), `datum_rows` ((k, n)
+    or None).
     """
 
     manipulator: AbstractManipulator = eqx.field(static=True)
@@ -151,6 +196,7 @@ class CalibrationProblem(eqx.Module):
     initial: Linearisation
     robust: RobustLoss = eqx.field(static=True)
     prior_precision: jax.Array
+    datum_rows: jax.Array
 
     def __init__(
         self,
@@ -209,7 +255,10 @@ class CalibrationProblem(eqx.Module):
         largest = jnp.max(norms)
         self.column_scale = jnp.where(norms > RANK_RTOL * largest, norms, largest)
         self.start = self.column_scale * (start_flat[index] - reference_flat[index])
-        jacobian, residual = _with_prior_rows(jacobian / self.column_scale, residual, self.start, self._prior_rows())
+        self.datum_rows = _datum_rows(manipulator, self.identified, reference, jacobian / self.column_scale, self.column_scale)
+        jacobian, residual = _with_prior_rows(
+            jacobian / self.column_scale, residual, self.start, self._prior_rows(), self.datum_rows
+        )
         self.initial = Linearisation(jacobian, residual, ok, configurations)
 
     def _prior_rows(self):
@@ -238,7 +287,7 @@ class CalibrationProblem(eqx.Module):
         jacobian, residual, ok, solved = _weighted_rows(
             self.manipulator, self.measurement, self.data, self.parameters(x), self.identified, configurations
         )
-        jacobian, residual = _with_prior_rows(jacobian / self.column_scale, residual, x, self._prior_rows())
+        jacobian, residual = _with_prior_rows(jacobian / self.column_scale, residual, x, self._prior_rows(), self.datum_rows)
         return Linearisation(jacobian, residual, ok, solved)
 
     # Bookkeeping.
@@ -259,8 +308,10 @@ class CalibrationProblem(eqx.Module):
 
     @property
     def n_rows(self):
-        """Measured rows of nonzero weight: ``dof`` per pose of positive weight."""
-        return self.measurement.dof * jnp.sum(self.data.row_weights > 0, axis=-1)
+        """Measured rows of nonzero weight, ``dof`` per pose of positive weight, and one per
+        datum constraint (each fixes one freedom, as a measurement would)."""
+        datum = 0 if self.datum_rows is None else self.datum_rows.shape[-2]
+        return self.measurement.dof * jnp.sum(self.data.row_weights > 0, axis=-1) + datum
 
     def with_data(self, data: CalibrationData) -> "CalibrationProblem":
         """The same problem (identified sets, reference, start) on other data."""

@@ -46,14 +46,30 @@ def simulate_measurements(
     ``true_params`` at ``n_poses`` random poses, and whether every pose worked (bool scalar).
 
     ``key`` is split into one key for the poses and one for the noise. Jit- and vmap-compatible
-    (vmap over ``key`` and ``true_params`` for Monte Carlo).
+    (vmap over ``key`` and ``true_params`` for Monte Carlo). The commands are those the
+    nominal inverse kinematics of ``manipulator.commanded`` gives for targets drawn over its
+    output range: for a :class:`jaxcal.MeasurementFrames`, the wrapped manipulator's, measured
+    through the frames (``true_params`` a :class:`jaxcal.FramedParameters`).
     """
     pose_key, noise_key = jax.random.split(key)
-    tasks = sample_tasks(manipulator, pose_key, n_poses)
-    ik = inverse_kinematics(manipulator, manipulator.nominal_parameters(), tasks)
+    commanded = manipulator.commanded  # for jaxcal.MeasurementFrames: the manipulator it wraps
+    tasks = sample_tasks(commanded, pose_key, n_poses)
+    ik = inverse_kinematics(commanded, commanded.nominal_parameters(), tasks)
     measured, fk_ok = predict_measurements(manipulator, true_params, ik.actuators, measurement)
     if noise:
         std = measurement.standard_deviations
         measured = measured + std * jax.random.normal(noise_key, measured.shape, dtype=measured.dtype)
     converged = jnp.all(ik.converged & ik.within_stroke & fk_ok)
     return CalibrationData(ik.actuators, measured), converged
+
+
+def plant_blunders(data: CalibrationData, key, count: int, size: float = 1e-3):
+    """``(data, rows)``: ``data`` with the measured position of ``count`` poses (drawn without
+    replacement with ``key``) moved by ``size`` m in a random direction, and those rows (an
+    ascending (count,) int array, 0-based): a broken beam, a bumped reflector."""
+    row_key, direction_key = jax.random.split(key)
+    rows = jnp.sort(jax.random.choice(row_key, data.n_poses, (count,), replace=False))
+    direction = jax.random.normal(direction_key, (count, 3), dtype=data.measured.dtype)
+    jump = size * direction / jnp.linalg.norm(direction, axis=1, keepdims=True)
+    measured = data.measured.at[rows, :3].add(jump)
+    return CalibrationData(data.actuators, measured, data.row_weights), rows

@@ -61,6 +61,24 @@ def build_parser() -> argparse.ArgumentParser:
     def model_option(p):
         p.add_argument("--model", required=True, help=f"one of: {', '.join(sorted(MODELS))}")
 
+    def frame_options(p, verb):
+        p.add_argument("--frame", choices=("base", "instrument"), default="base",
+                       help="measured in the base frame or in the instrument's own frame, whose transform is "
+                       f"{'identified' if verb == 'identify' else 'simulated'} (base)")
+        if verb == "identify":
+            p.add_argument("--target", choices=("known", "unknown"), default="known",
+                           help="the measured point known, or identified with the geometry (known)")
+        else:
+            p.add_argument("--instrument-pose", default="1.8,-0.9,0.4,0.05,-0.08,0.7",
+                           help="with --frame instrument: the base frame's pose in the instrument frame, "
+                           "x,y,z in m, alpha,beta,gamma in rad (1.8,-0.9,0.4,0.05,-0.08,0.7)")
+            p.add_argument("--clean-out",
+                           help="with --frame instrument or --target-offset: also write the same machine's measurements "
+                           "(same commands and noise) in the base frame at the true point, without blunders")
+            p.add_argument("--target-offset",
+                           help="the true measured point's offset dx,dy,dz (m) from the model's measurement point; "
+                           "the file's header then says 'measurement_point_m: unknown'")
+
     command("models", "list the available manipulator models")
     p = command("params", "print the nominal geometric parameters (m, rad)")
     model_option(p)
@@ -73,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--poses", type=int, default=50, help="number of random poses (50)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed for the poses (0)")
     p.add_argument("--rtol", type=float, default=1e-8, help="relative singular-value tolerance (1e-8)")
+    frame_options(p, "identify")
     p = command("simulate", "simulate measurements of a real machine (nominal + random errors)")
     model_option(p)
     p.add_argument("--dof", type=int, choices=(6, 5, 3), help="measured DOF (6, or the plan's)")
@@ -85,6 +104,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--angle-error", type=float, default=1e-3, help="std of angle errors, rad (1e-3)")
     p.add_argument("--position-std", type=float, help="measurement noise std, m (5e-6)")
     p.add_argument("--orientation-std", type=float, help="measurement noise std, rad (2e-5)")
+    frame_options(p, "simulate")
+    p.add_argument("--blunders", type=int, default=0,
+                   help="rows whose measured position jumps by --blunder-size in a random direction (0)")
+    p.add_argument("--blunder-size", type=float, default=1e-3, help="size of a blunder, m (1e-3)")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
 
     p = command(
@@ -119,6 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", required=True, help="result.json of jaxcal calibrate")
     p.add_argument("--truth", required=True, help="truth.json of jaxcal simulate")
     p.add_argument("--points-per-axis", type=int, default=7, help="target grid size per axis (7)")
+    p.add_argument("--align", action="store_true",
+                   help="also the errors after the best rigid motion of the achieved onto the target tool points "
+                   "(what a part set-up leaves); the measure for a result from instrument-frame data")
     p = command("compensate", "actuator commands that bring the calibrated machine to targets")
     model_option(p)
     p.add_argument("--params", required=True, help="result.json of jaxcal calibrate")

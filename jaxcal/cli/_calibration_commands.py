@@ -16,6 +16,10 @@ def check_simulation_options(args) -> None:
         value = getattr(args, option)
         if value is not None and not value >= 0:
             raise JaxcalInputError(f"--{option.replace('_', '-')} must be >= 0")
+    if getattr(args, "blunders", 0) < 0:
+        raise JaxcalInputError(f"--blunders must be >= 0, got {args.blunders}")
+    if getattr(args, "blunder_size", 1.0) is not None and not getattr(args, "blunder_size", 1.0) > 0:
+        raise JaxcalInputError("--blunder-size must be > 0 (m)")
     if os.path.abspath(args.out) == os.path.abspath(args.truth):
         raise JaxcalInputError("--out and --truth name the same file")
     for path in (args.out, args.truth):
@@ -37,38 +41,124 @@ def simulate(args) -> None:
         orientation_std=2e-5 if args.orientation_std is None else args.orientation_std,
         tool_point=manipulator.measurement_point,
     )
+    if args.clean_out is not None:
+        if args.frame == "base" and args.target_offset is None:
+            raise JaxcalInputError("--clean-out needs --frame instrument or --target-offset (it is their clean twin)")
+        if os.path.abspath(args.clean_out) in (os.path.abspath(args.out), os.path.abspath(args.truth)):
+            raise JaxcalInputError("--clean-out names the same file as --out or --truth")
+        from .._io import check_output_path
+
+        check_output_path(args.clean_out, args.force)
+    if args.blunders > args.poses:
+        raise JaxcalInputError(f"--blunders {args.blunders} is more than the {args.poses} poses")
+    frames = simulation_frames(args, manipulator)
     error_key, data_key = jax.random.split(jax.random.PRNGKey(args.seed))
     true = jaxcal.perturb_parameters(manipulator.nominal_parameters(), error_key, args.length_error, args.angle_error)
-    data, ok = jaxcal.simulate_measurements(manipulator, true, measurement, data_key, args.poses)
+    settings = {"poses": args.poses, "dof": args.dof}
+    if frames is None:
+        data, ok = jaxcal.simulate_measurements(manipulator, true, measurement, data_key, args.poses)
+        metadata, frame_values = {}, None
+    else:
+        frames, pose, point = frames
+        true = jaxcal.datum_true_parameters(frames, true)
+        framed = frames.framed(true, pose, point)
+        if frames.target is not None:
+            measurement = jaxcal.Measurement(measurement.dof, measurement.position_std, measurement.orientation_std)
+        data, ok = jaxcal.simulate_measurements(frames, framed, measurement, data_key, args.poses)
+        metadata = {"frame": args.frame} | ({"measurement_point_m": "unknown"} if frames.target is not None else {})
+        frame_values = jaxcal.frame_values(framed)
+        if args.clean_out is not None:
+            clean = _clean_measurements(manipulator, frames, framed, measurement, data)
     if not bool(ok):
         raise ComputationFailed("the simulated machine failed to reach some sampled pose")
-    write_simulation(args, manipulator, measurement, true, data, {"poses": args.poses, "dof": args.dof})
+    if args.blunders:
+        data, rows = jaxcal.plant_blunders(data, jax.random.fold_in(jax.random.PRNGKey(args.seed), 7), args.blunders,
+                                           args.blunder_size)
+        settings |= {"blunder_rows": [int(r) + 1 for r in rows], "blunder_size_m": args.blunder_size}
+    if args.clean_out is None:
+        clean = None
+    write_simulation(args, manipulator, measurement, true, data, settings, metadata=metadata, frames=frame_values,
+                     clean=clean)
 
 
-def write_simulation(args, manipulator, measurement, true, data, settings: dict, where: str = "") -> None:
+def _clean_measurements(manipulator, frames, framed, measurement, data):
+    """``(measurement, data)`` of the campaign's clean twin: the same commands and noise draws,
+    measured in the base frame at the true measured point, without blunders."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxcal
+
+    point = manipulator.measurement_point if framed.target_point is None else tuple(np.asarray(framed.target_point).tolist())
+    twin = jaxcal.Measurement(measurement.dof, measurement.position_std, measurement.orientation_std, tuple(point))
+    noise = data.measured - jaxcal.predict_measurements(frames, framed, data.actuators, measurement)[0]
+    exact, _ = jaxcal.predict_measurements(manipulator, framed.geometry, data.actuators, twin)
+    return twin, jaxcal.CalibrationData(data.actuators, exact + jnp.asarray(noise), data.row_weights)
+
+
+def simulation_frames(args, manipulator):
+    """``(frames, instrument_pose, target_point)`` that ``jaxcal simulate --frame instrument``
+    / ``--target-offset`` asks for, or None for base-frame measurements at the known point."""
+    import jaxcal
+    from .._io import parse_floats
+
+    if args.frame == "base" and args.target_offset is None:
+        return None
+    pose = parse_floats(args.instrument_pose, "--instrument-pose")
+    if len(pose) != 6:
+        raise JaxcalInputError(f"--instrument-pose needs 6 numbers (x,y,z in m, alpha,beta,gamma in rad), got {len(pose)}")
+    if max(abs(pose[3]), abs(pose[5])) > 3.0 or abs(pose[4]) > 1.5:
+        raise JaxcalInputError("--instrument-pose: |alpha|, |gamma| must stay below 3 rad and |beta| below 1.5 rad "
+                               "(measured angles would wrap)")
+    point = None
+    if args.target_offset is not None:
+        offset = parse_floats(args.target_offset, "--target-offset")
+        if len(offset) != 3:
+            raise JaxcalInputError(f"--target-offset needs 3 numbers (m), got {len(offset)}")
+        point = [a + b for a, b in zip(manipulator.measurement_point, offset)]
+    frames = jaxcal.MeasurementFrames(manipulator, args.frame == "instrument",
+                                      manipulator.measurement_point if point is not None else None)
+    return frames, pose if args.frame == "instrument" else None, point
+
+
+def write_simulation(args, manipulator, measurement, true, data, settings: dict, where: str = "", metadata=None,
+                     frames=None, clean=None) -> None:
     """Write a simulation's measurements (``--out``) and true parameters (``--truth``), the
-    settings recorded in both, and report it; ``where`` says at which poses (text only)."""
+    settings recorded in both, and report it; ``where`` says at which poses (text only);
+    ``metadata`` adds header lines to the measurements, ``frames`` the true measurement frames
+    to the truth (:func:`jaxcal.frame_values`), ``clean`` (measurement, data) the clean twin
+    to ``--clean-out``."""
     import jaxcal
 
     settings = {"seed": args.seed, **settings, "length_error_m": args.length_error, "angle_error_rad": args.angle_error}
-    jaxcal.write_measurements(args.out, manipulator, measurement, data, settings, args.force)
-    jaxcal.write_parameters(args.truth, manipulator, true, args.force, simulation=settings)
+    jaxcal.write_measurements(args.out, manipulator, measurement, data, {**(metadata or {}), **settings}, args.force)
+    extra = {} if frames is None else {"measurement_frames": frames}
+    if clean is not None:
+        twin = {k: v for k, v in settings.items() if not k.startswith("blunder")}
+        jaxcal.write_measurements(args.clean_out, manipulator, *clean, {"frame": "base", **twin, "clean_twin_of": args.out},
+                                  args.force)
+        extra["clean_measurements"] = args.clean_out
+        where += (f" (and their clean twin, in the base frame at the true point without blunders, to {args.clean_out})")
+    jaxcal.write_parameters(args.truth, manipulator, true, args.force, simulation=settings, **extra)
     emit(
         args,
-        {"measurements": args.out, "truth": args.truth, **settings, "model": manipulator.name},
+        {"measurements": args.out, "truth": args.truth, **settings, "model": manipulator.name, **extra},
         f"wrote {settings['poses']} simulated {settings['dof']}-DOF measurements of {manipulator.name}{where} to "
         f"{args.out} and the true parameters to {args.truth}",
     )
 
 
 def calibrate(args) -> None:
+    import numpy as np
+
     import jaxcal
     from .._io import check_output_path, parse_floats, result_payload, write_json
 
     manipulator = model(args)
     check_output_path(args.out, args.force)
     file = jaxcal.read_measurements(args.measurements, manipulator)
-    measurement = file.measurement(manipulator, args.position_std, args.orientation_std)
+    setup = jaxcal.measurement_setup(file, manipulator, args.position_std, args.orientation_std)
+    manipulator, measurement = setup.manipulator, setup.measurement  # with its frames, where the file asks
     identified = jaxcal.resolve_second_stage(manipulator, measurement, args.base) or jaxcal.resolve_identified(
         manipulator, measurement, args.base
     )
@@ -86,12 +176,15 @@ def calibrate(args) -> None:
             raise JaxcalInputError(f"--param takes 'auto' or one number, got {args.param!r}")
         parameter = values[0]
     prior = None if args.prior is None else jaxcal.read_prior(args.prior, manipulator)
+    if setup.prior is not None:  # the header's target std, where the prior file gives none
+        header = jaxcal.prior_standard_deviations(setup.reference, parameters=setup.prior)
+        prior = header if prior is None else np.where(np.isfinite(prior), prior, header)
     robust = None if args.robust is None else jaxcal.RobustLoss(args.robust, scale=args.robust_scale)
     if args.max_iterations is not None and args.max_iterations < 1:
         raise JaxcalInputError(f"--max-iterations must be a positive integer, got {args.max_iterations}")
     options = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
     problem = jaxcal.CalibrationProblem(  # identified named: the stages are resolved
-        manipulator, measurement, file.data, args.base, robust=robust, prior=prior
+        manipulator, measurement, file.data, args.base, reference=setup.reference, robust=robust, prior=prior
     )
     result = jaxcal.calibrate(problem, args.method, parameter, args.rule, **options)
     uncertainty = jaxcal.parameter_uncertainty(result.problem, result.identification, result.pilot)
@@ -99,6 +192,8 @@ def calibrate(args) -> None:
     if args.prior is not None:
         sources["prior_file"] = args.prior
     payload = result_payload(result.problem, result, uncertainty, file.lines, **sources)
+    if getattr(manipulator, "instrument", False):
+        payload["warnings"].append(_instrument_frame_warning(payload))
     if prior is not None and args.method != "ls":
         payload["warnings"].append(
             f"--prior with --method {args.method}: the prior already regularises (MAP); {args.method} adds its "
@@ -116,6 +211,8 @@ def calibrate(args) -> None:
         + (f"; {jaxcal.METHODS[args.method].parameter} = {result.parameter} ({result.rule or 'given'})"
            if args.method != "ls" else "")
         + stages
+        + (f"; {' and '.join(w for w, on in (('instrument frame', getattr(manipulator, 'instrument', False)), ('target point', getattr(manipulator, 'target', None) is not None)) if on)} "
+           f"identified ({problem.datum_rows.shape[0]} datum constraints)" if problem.datum_rows is not None else "")
         + (f"; {len(payload['outliers'])} outlier(s) down-weighted, lines "
            + ", ".join(str(o["line"]) for o in payload["outliers"]) if payload.get("outliers") else "")
         + f"; wrote {args.out}"
@@ -129,6 +226,20 @@ def calibrate(args) -> None:
             f"{diagnostics['condition_number_at_start']:.3g}); "
             f"{args.out} holds the diagnostics and no identified parameters"
         )
+
+
+def _instrument_frame_warning(payload) -> str:
+    """What instrument-frame data leave open: the base frame, to within the instrument
+    transform's standard errors (and, for TSVD and RE, its bias)."""
+    errors = payload["uncertainty"]["standard_errors"]
+    position = max(errors[f"instrument_position.{a}"] for a in "xyz")
+    angle = max(errors[f"instrument_angles.{a}"] for a in ("alpha", "beta", "gamma"))
+    return (
+        f"measured in the instrument's frame: the datum fixes the base frame only as well as the data fix the "
+        f"geometry's weakest combinations (instrument transform standard errors up to {position * 1e6:.3g} um and "
+        f"{angle * 1e6:.3g} urad, beside the bias); compensate and export work in the frame the datum defines, and "
+        "jaxcal evaluate --align shows the errors once a set-up fixes the frame"
+    )
 
 
 def evaluate(args) -> None:
@@ -149,9 +260,18 @@ def evaluate(args) -> None:
         "before": before.as_dict(),
         "after": after.as_dict(),
     }
+    rows = [("before", before), ("after", after)]
+    if args.align:
+        aligned = jaxcal.output_errors(manipulator, identified, true, targets, align=True).statistics()
+        payload["after_aligned"] = aligned.as_dict()
+        rows.append(("aligned", aligned))
     lines = [f"output errors of {manipulator.name} over {targets.shape[0]} targets of the output range "
-             "(tilt: of the tool axis, spin: about it):"]
-    for label, errors in (("before", before), ("after", after)):
+             "(tilt: of the tool axis, spin: about it" + ("; aligned: after calibration, less the best rigid motion"
+                                                         if args.align else "") + "):"]
+    if _instrument_frame(args.params) and not args.align:
+        lines.append("  (the result is from instrument-frame data, whose base frame the datum fixes only to within the "
+                     "weakest geometric combinations: --align shows the errors that remain once a set-up fixes the frame)")
+    for label, errors in rows:
         if int(errors.n_failed):  # statistics over the rest would read as if they covered all
             lines.append(f"  {label:<6} {int(errors.n_failed)} of {targets.shape[0]} targets not reached: no statistics")
         else:
@@ -162,6 +282,18 @@ def evaluate(args) -> None:
     if failed:
         raise ComputationFailed("; ".join(failed) + " (inverse kinematics of the model or forward "
                                 "kinematics of the truth failed: check both parameter files)")
+
+
+def _instrument_frame(path) -> bool:
+    """Whether a result.json was identified from instrument-frame measurements."""
+    import json
+
+    try:
+        with open(path, encoding="utf-8") as file:
+            frames = json.load(file).get("measurement_frames")
+    except (OSError, ValueError, AttributeError):
+        return False
+    return isinstance(frames, dict) and frames.get("frame") == "instrument"
 
 
 def compensate(args) -> None:

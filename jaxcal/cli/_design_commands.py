@@ -208,6 +208,10 @@ def _simulate_plan(args) -> None:
     manipulator = model(args)
     if args.poses is not None:
         raise JaxcalInputError("--poses and --plan exclude each other: a plan sets the poses")
+    for option, given in (("--frame instrument", args.frame != "base"), ("--target-offset", args.target_offset is not None),
+                          ("--clean-out", args.clean_out is not None), ("--blunders", args.blunders != 0)):
+        if given:
+            raise JaxcalInputError(f"{option} is for random poses, not with --plan")
     from ._calibration_commands import check_simulation_options
 
     check_simulation_options(args)

@@ -94,6 +94,11 @@ def identifiability(args) -> None:
     manipulator = model(args)
     if args.poses < 1:
         raise JaxcalInputError(f"--poses must be a positive integer, got {args.poses}")
+    own = manipulator
+    if args.frame == "instrument" or args.target == "unknown":
+        manipulator = jaxcal.MeasurementFrames(
+            own, args.frame == "instrument", own.measurement_point if args.target == "unknown" else None
+        )
     measurement = jaxcal.Measurement(dof=args.dof, tool_point=manipulator.measurement_point)
     try:
         report = jaxcal.model_identifiability(manipulator, measurement, args.poses, args.seed, args.rtol)
@@ -122,6 +127,21 @@ def identifiability(args) -> None:
             f"  {args.poses} poses x {len(measurement.component_names)} components = {report.n_rows} rows, "
             f"fewer than the {report.n_params} parameters: the rows cap the rank at {report.n_rows}; "
             "use more poses for the model's own rank"
+        )
+    if manipulator is not own:
+        gauge = len(manipulator.gauge_parameters)
+        own_rank = jaxcal.model_identifiability(own, jaxcal.Measurement(dof=args.dof, tool_point=own.measurement_point),
+                                                args.poses, args.seed, args.rtol).rank
+        added = report.rank - own_rank
+        what = [w for w, on in (("the instrument transform", args.frame == "instrument"),
+                                ("the target point", args.target == "unknown")) if on]
+        payload["frames"] = {"frame": args.frame, "target": args.target, "frame_parameters": gauge,
+                             "rank_without_frames": own_rank, "datum_constraints": gauge - added}
+        lines.append(
+            f"  measurement frames: {gauge} parameters ({' and '.join(what)}) add {added} to the rank "
+            f"({own_rank} -> {report.rank}); {gauge - added} duplicate freedoms of the geometry (a rigid motion of the "
+            f"base, of the platform frame), which calibrate fixes by as many datum constraints (the geometry closest "
+            "to nominal in tolerance units; jaxcal/_frames.py)"
         )
     lines.append("  singular values: " + " ".join(f"{float(v):.4g}" for v in report.singular_values))
     lines.append("  unidentifiable:")
