@@ -22,6 +22,7 @@ import jax.numpy as jnp
 from ._errors import JaxcalInputError
 from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS
 from ._rotation import rotation_from_angles
+from ._small_linalg import small_matmul
 
 _COMPONENTS = {6: (0, 1, 2, 3, 4, 5), 5: (0, 1, 2, 3, 4), 3: (0, 1, 2)}
 
@@ -78,6 +79,6 @@ class Measurement(eqx.Module):
 
     def measure(self, pose):
         """Measured components (dof,) of the tool frame for a platform pose (6,)."""
-        tool = pose[:3] + rotation_from_angles(pose[3:]) @ jnp.asarray(self.tool_point)
+        tool = pose[:3] + small_matmul(rotation_from_angles(pose[3:]), jnp.asarray(self.tool_point))
         full = jnp.concatenate([tool, pose[3:]])
         return full[jnp.asarray(self.components)]

@@ -12,6 +12,8 @@ for ``|beta| < pi/2``.
 
 import jax.numpy as jnp
 
+from ._small_linalg import small_matmul
+
 
 def rotation_x(angle):
     """Rotation matrix (3, 3) about x by ``angle`` (rad)."""
@@ -36,7 +38,9 @@ def rotation_z(angle):
 
 def rotation_from_angles(angles):
     """``Rx(alpha) @ Ry(beta) @ Rz(gamma)`` (3, 3) from ``angles = (alpha, beta, gamma)`` (3,), rad."""
-    return rotation_x(angles[0]) @ rotation_y(angles[1]) @ rotation_z(angles[2])
+    return small_matmul(
+        small_matmul(rotation_x(angles[0]), rotation_y(angles[1])), rotation_z(angles[2])
+    )
 
 
 def angles_from_rotation(rotation):
@@ -64,7 +68,9 @@ def direction_from_tilts(tilts):
 
     Two tilt angles (rad) about x and y; regular at the vertical, where azimuth/elevation is not.
     """
-    return rotation_x(tilts[0]) @ rotation_y(tilts[1]) @ jnp.array([0.0, 0.0, 1.0])
+    return small_matmul(
+        small_matmul(rotation_x(tilts[0]), rotation_y(tilts[1])), jnp.array([0.0, 0.0, 1.0])
+    )
 
 
 def direction_from_azimuth_elevation(azimuth_elevation):

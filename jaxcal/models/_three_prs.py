@@ -44,6 +44,7 @@ from .._rotation import (
     direction_from_tilts,
     rotation_from_angles,
 )
+from .._small_linalg import small_dot, small_matmul
 
 _XYZ = ("x", "y", "z")
 
@@ -129,8 +130,8 @@ class ThreePRS(AbstractManipulator):
     def constraint(self, configuration, actuators, params: ThreePRSParameters):
         links, _ = self._links(configuration, actuators, params)
         revolute_axes = jax.vmap(direction_from_azimuth_elevation)(params.revolute_axis)
-        lengths = jnp.linalg.norm(links, axis=-1) - params.link_length
-        perpendicular = jnp.sum(links * revolute_axes, axis=-1)
+        lengths = jnp.sqrt(small_dot(links, links)) - params.link_length
+        perpendicular = small_dot(links, revolute_axes)
         return jnp.stack([lengths, perpendicular], axis=-1).reshape(-1)
 
     def _links(self, configuration, actuators, params):
@@ -138,12 +139,12 @@ class ThreePRS(AbstractManipulator):
         position, rotation = configuration[:3], rotation_from_angles(configuration[3:])
         rails = jax.vmap(direction_from_tilts)(params.rail_tilt)
         sliders = params.base_point + (actuators + params.actuator_offset)[:, None] * rails
-        return position + params.platform_joint @ rotation.T - sliders, rails
+        return position + small_matmul(params.platform_joint, rotation.T) - sliders, rails
 
     def in_working_mode(self, configuration, actuators, params):
         """Every link hangs down from its slider, and the platform is tilted less than 90 deg."""
         links, rails = self._links(configuration, actuators, params)
-        hanging = jnp.all(jnp.sum(links * rails, axis=-1) < 0.0)
+        hanging = jnp.all(small_dot(links, rails) < 0.0)
         return hanging & jnp.all(jnp.abs(configuration[3:]) < jnp.pi / 2)
 
     def platform_pose(self, configuration, params):
