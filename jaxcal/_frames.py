@@ -68,6 +68,7 @@ from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
 from ._problem import datum_metric
 from ._rotation import angles_from_rotation, rotation_from_angles
+from ._small_linalg import small_matmul
 
 _XYZ = ("x", "y", "z")
 
@@ -209,12 +210,12 @@ class MeasurementFrames(AbstractManipulator):
         pose = self.manipulator.platform_pose(configuration, params.geometry)
         position, rotation = pose[:3], rotation_from_angles(pose[3:])
         if params.target_point is not None:
-            position = position + rotation @ params.target_point
+            position = position + small_matmul(rotation, params.target_point)
         if params.instrument_position is None:
             return jnp.concatenate([position, pose[3:]])
         turn = rotation_from_angles(params.instrument_angles)
-        position = params.instrument_position + turn @ position
-        return jnp.concatenate([position, angles_from_rotation(turn @ rotation)])
+        position = params.instrument_position + small_matmul(turn, position)
+        return jnp.concatenate([position, angles_from_rotation(small_matmul(turn, rotation))])
 
     def home_configuration(self):
         return self.manipulator.home_configuration()

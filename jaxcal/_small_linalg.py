@@ -4,9 +4,11 @@
 of such solves (what ``vmap`` over poses makes of it) as one LAPACK call per matrix: for the
 6 x 6 loop-closure systems of a few hundred poses the calls' overhead is most of the time.
 :func:`small_solve` does the same Gaussian elimination with partial pivoting, but unrolled in
-Python over the ``n`` columns (n up to about 8), on the matrix *entries* as separate arrays:
-every operation is then elementwise over whatever batch axes the arrays carry (``vmap`` over
-poses, over tangents), and XLA fuses them into a few vectorised loops. No LAPACK call.
+Python over the ``n`` columns (n up to about 8), on whole rows and columns: every operation is
+then elementwise over whatever batch axes the arrays carry (``vmap`` over poses, over
+tangents), and XLA fuses them into a few vectorised loops. No LAPACK call. (Written on the
+matrix entries as separate arrays it was 200 times slower: XLA's CPU fusion copied the
+elimination chain into every consumer.)
 
 - Pivoting: at column ``k`` the row with the largest ``|a[i, k]|`` (``i >= k``; the first of
   equal ones, as LAPACK) is chosen by comparisons and moved up by ``jnp.where`` selects, so
@@ -23,7 +25,6 @@ The cost grows as n^3 operations per batch element (and the program as n^3 opera
 for n <= ~8; larger systems should use ``jnp.linalg.solve``.
 """
 
-import jax
 import jax.numpy as jnp
 
 
