@@ -66,7 +66,7 @@ from ._kinematics import inverse_kinematics, sample_tasks
 from ._manipulator import AbstractManipulator
 from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
-from ._problem import datum_metric
+from ._problem import datum_metric, gauge_basis
 from ._rotation import angles_from_rotation, rotation_from_angles
 from ._small_linalg import small_matmul
 
@@ -285,15 +285,14 @@ def gauge_directions(frames: MeasurementFrames, geometry: AbstractParameters = N
     """``(identified, directions)``: the set :func:`identified_set` and the (n, k) directions,
     in parameter units (m, rad), along which the parameters at ``geometry`` (nominal by
     default; the frames at their nominal values) can move without changing what ``dof``-DOF
-    measurement sees: one per gauge parameter."""
+    measurement sees: one per gauge parameter (:func:`jaxcal._problem.gauge_basis`)."""
     if geometry is None:
         geometry = frames.manipulator.nominal_parameters()
     identified = identified_set(frames, dof)
     rows = _framed_rows(frames, geometry, dof)[:, list(identified)]
     scale = np.linalg.norm(rows, axis=0)
-    _, _, vt = np.linalg.svd(rows / scale, full_matrices=False)
-    k = len(frames.gauge_parameters)
-    return identified, vt[-k:].T / scale[:, None]
+    is_gauge = np.isin(np.asarray(identified), frames.gauge_parameters)
+    return identified, np.asarray(gauge_basis(jnp.asarray(rows / scale), is_gauge)) / scale[:, None]
 
 
 def _rigid_fit(source, target):

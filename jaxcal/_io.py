@@ -591,7 +591,13 @@ def write_measurements(path, manipulator, measurement, data: CalibrationData, ex
 
 
 def parameters_payload(manipulator, params, **extra) -> dict:
-    """``{"model", "parameters": {name: value}, "units", **extra}``: a ``truth.json``."""
+    """``{"model", "parameters": {name: value}, "units", **extra}``: a ``truth.json``. For a
+    :class:`jaxcal.FramedParameters`, the geometry under ``"parameters"`` and the frames
+    under ``"measurement_frames"``."""
+    from ._frames import FramedParameters, frame_values
+
+    if isinstance(params, FramedParameters):
+        return parameters_payload(manipulator, params.geometry, measurement_frames=frame_values(params), **extra)
     return {
         "model": manipulator.name,
         "parameters": parameters_as_dict(params),

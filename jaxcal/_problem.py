@@ -112,12 +112,26 @@ def datum_metric(units, index):
     return np.asarray([1.0 / (DATUM_LENGTH_UNIT if units[i] == "m" else DATUM_ANGLE_UNIT) ** 2 for i in index])
 
 
+def gauge_basis(jacobian, is_gauge):
+    """(n, k) the freedoms the k gauge columns of ``jacobian`` (rows, n) duplicate: for each
+    gauge column j, the direction ``e_j + c_j`` with ``c_j = -pinv(J_other) J_j`` on the other
+    columns (minimum norm: no part along directions the other columns cannot see at all, which
+    no datum should fix). ``is_gauge``: (n,) bool, a NumPy array (static). Jit- and
+    vmap-compatible."""
+    gauge, other = np.flatnonzero(is_gauge), np.flatnonzero(~is_gauge)
+    u, s, vt = jnp.linalg.svd(jacobian[:, other], full_matrices=False)
+    inverse = jnp.where(s > RANK_RTOL * s[..., :1], 1.0 / s, 0.0)
+    combination = -(vt.T * inverse) @ (u.T @ jacobian[:, gauge])  # (n_other, k)
+    basis = jnp.zeros((jacobian.shape[1], gauge.size), dtype=jacobian.dtype)
+    return basis.at[other].set(combination).at[gauge].set(jnp.eye(gauge.size, dtype=jacobian.dtype))
+
+
 def _datum_rows(manipulator, identified, reference, jacobian, column_scale):
     """(k, n) orthonormal rows ``C`` of the datum ``C x = 0`` that fixes the k freedoms the
     identified gauge parameters duplicate, or None where there are none.
 
-    The freedoms are the k directions ``G`` (n, k) in which the column-scaled Jacobian at the
-    start is smallest (null: k = the number of identified gauge parameters). Among the
+    The freedoms are the k directions ``G`` (n, k) of :func:`gauge_basis` at the start (k = the
+    number of identified gauge parameters), in the column-scaled coordinates. Among the
     parameters equivalent to the solution along them, the datum takes the one whose geometric
     (non-gauge) parameters deviate least from the reference in tolerance units
     (:func:`datum_metric`): ``G_geo^T W (p - p_ref)_geo = 0``, the inner constraints of
@@ -130,8 +144,7 @@ def _datum_rows(manipulator, identified, reference, jacobian, column_scale):
     if k == 0:
         return None
     weights = datum_metric(parameter_units(reference), identified)
-    _, _, vt = jnp.linalg.svd(jacobian, full_matrices=False)
-    directions = vt[-k:].T  # (n, k), in x coordinates; p - p_ref = x / D
+    directions = gauge_basis(jacobian, is_gauge)  # (n, k), in x coordinates; p - p_ref = x / D
     metric = jnp.where(jnp.asarray(is_gauge), 0.0, jnp.asarray(weights) / column_scale**2)
     q, _ = jnp.linalg.qr(directions * metric[:, None])
     return q.T

@@ -13,8 +13,6 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._small_linalg import small_solve
-
 
 class NewtonOptions(NamedTuple):
     """Static options of :func:`newton_root`.
@@ -35,7 +33,7 @@ class NewtonOptions(NamedTuple):
 def _newton_iterations(fn, x0, theta, options):
     def step(x):
         jac = jax.jacfwd(fn, argnums=0)(x, theta)
-        return small_solve(jac, fn(x, theta))
+        return jnp.linalg.solve(jac, fn(x, theta))
 
     def cond(carry):
         _, dx_size, k = carry

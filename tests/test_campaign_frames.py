@@ -250,3 +250,18 @@ def test_identifiability_shows_the_freedoms_the_frames_add(capsys):
     frames = json.loads(out)["frames"]
     assert frames == {"frame": "instrument", "target": "unknown", "frame_parameters": 9,
                       "rank_without_frames": 33, "datum_constraints": 9}
+
+
+def test_a_prior_names_the_frames_only_where_the_file_identifies_them(campaign, tmp_path, capsys):
+    prior = tmp_path / "prior.json"
+    prior.write_text(json.dumps({"parameters": {"target_point.z": "2 mm", "instrument_angles.gamma": "0.1 rad"}}))
+    out = tmp_path / "result.json"
+    code, _, err = run_cli(capsys, "calibrate", campaign["clean.csv"], "--model", "3prs", "--prior", prior, "--out", out)
+    assert code == 2 and "the model has no such parameter" in err and not out.exists()
+    file = jaxcal.read_measurements(str(campaign["meas.csv"]), ROBOT)
+    setup = jaxcal.measurement_setup(file, ROBOT)
+    std = jaxcal.read_prior(str(prior), setup.manipulator)
+    names = jaxcal.parameter_names(setup.reference)
+    assert std[names.index("target_point.z")] == pytest.approx(2e-3)
+    assert std[names.index("instrument_angles.gamma")] == pytest.approx(0.1)
+    assert np.isinf(std[names.index("target_point.x")])

@@ -57,7 +57,7 @@ def simulate(args) -> None:
     settings = {"poses": args.poses, "dof": args.dof}
     if frames is None:
         data, ok = jaxcal.simulate_measurements(manipulator, true, measurement, data_key, args.poses)
-        metadata, frame_values = {}, None
+        metadata = {}
     else:
         frames, pose, point = frames
         true = jaxcal.datum_true_parameters(frames, true)
@@ -66,7 +66,6 @@ def simulate(args) -> None:
             measurement = jaxcal.Measurement(measurement.dof, measurement.position_std, measurement.orientation_std)
         data, ok = jaxcal.simulate_measurements(frames, framed, measurement, data_key, args.poses)
         metadata = {"frame": args.frame} | ({"measurement_point_m": "unknown"} if frames.target is not None else {})
-        frame_values = jaxcal.frame_values(framed)
         if args.clean_out is not None:
             clean = _clean_measurements(manipulator, frames, framed, measurement, data)
     if not bool(ok):
@@ -77,8 +76,8 @@ def simulate(args) -> None:
         settings |= {"blunder_rows": [int(r) + 1 for r in rows], "blunder_size_m": args.blunder_size}
     if args.clean_out is None:
         clean = None
-    write_simulation(args, manipulator, measurement, true, data, settings, metadata=metadata, frames=frame_values,
-                     clean=clean)
+    write_simulation(args, manipulator, measurement, true if frames is None else framed, data, settings,
+                     metadata=metadata, clean=clean)
 
 
 def _clean_measurements(manipulator, frames, framed, measurement, data):
@@ -122,17 +121,16 @@ def simulation_frames(args, manipulator):
 
 
 def write_simulation(args, manipulator, measurement, true, data, settings: dict, where: str = "", metadata=None,
-                     frames=None, clean=None) -> None:
-    """Write a simulation's measurements (``--out``) and true parameters (``--truth``), the
-    settings recorded in both, and report it; ``where`` says at which poses (text only);
-    ``metadata`` adds header lines to the measurements, ``frames`` the true measurement frames
-    to the truth (:func:`jaxcal.frame_values`), ``clean`` (measurement, data) the clean twin
-    to ``--clean-out``."""
+                     clean=None) -> None:
+    """Write a simulation's measurements (``--out``) and true parameters (``--truth``; for a
+    :class:`jaxcal.FramedParameters` the geometry and the true frames), the settings recorded
+    in both, and report it; ``where`` says at which poses (text only); ``metadata`` adds header
+    lines to the measurements, ``clean`` (measurement, data) the clean twin to ``--clean-out``."""
     import jaxcal
 
     settings = {"seed": args.seed, **settings, "length_error_m": args.length_error, "angle_error_rad": args.angle_error}
     jaxcal.write_measurements(args.out, manipulator, measurement, data, {**(metadata or {}), **settings}, args.force)
-    extra = {} if frames is None else {"measurement_frames": frames}
+    extra = {}
     if clean is not None:
         twin = {k: v for k, v in settings.items() if not k.startswith("blunder")}
         jaxcal.write_measurements(args.clean_out, manipulator, *clean, {"frame": "base", **twin, "clean_twin_of": args.out},
