@@ -282,17 +282,20 @@ def identified_set(frames: MeasurementFrames, dof: int = 6) -> tuple:
 
 
 def gauge_directions(frames: MeasurementFrames, geometry: AbstractParameters = None, dof: int = 6):
-    """``(identified, directions)``: the set :func:`identified_set` and the (n, k) directions,
-    in parameter units (m, rad), along which the parameters at ``geometry`` (nominal by
-    default; the frames at their nominal values) can move without changing what ``dof``-DOF
-    measurement sees: one per gauge parameter (:func:`jaxcal._problem.gauge_basis`)."""
+    """``(identified, directions, unseen, scale)``: the set :func:`identified_set`; the (n, k)
+    directions, in parameter units (m, rad), along which the parameters at ``geometry``
+    (nominal by default; the frames at their nominal values) can move without changing what
+    ``dof``-DOF measurement sees, one per gauge parameter; and, in the column-scaled
+    coordinates ``x = scale * p`` of its Jacobian, the (n, n) projector onto the directions the
+    geometry cannot show (see ``jaxcal._problem.gauge_basis``)."""
     if geometry is None:
         geometry = frames.manipulator.nominal_parameters()
     identified = identified_set(frames, dof)
     rows = _framed_rows(frames, geometry, dof)[:, list(identified)]
     scale = np.linalg.norm(rows, axis=0)
     is_gauge = np.isin(np.asarray(identified), frames.gauge_parameters)
-    return identified, np.asarray(gauge_basis(jnp.asarray(rows / scale), is_gauge)) / scale[:, None]
+    basis, unseen = gauge_basis(jnp.asarray(rows / scale), is_gauge)
+    return identified, np.asarray(basis) / scale[:, None], np.asarray(unseen), scale
 
 
 def _rigid_fit(source, target):
@@ -353,7 +356,7 @@ def datum_true_parameters(frames: MeasurementFrames, geometry: AbstractParameter
     Jacobian's columns, as :func:`jaxcal.identifiability` writes its combinations), and the
     shift that makes that equivalent geometry satisfy the datum is applied to the identified
     parameters."""
-    identified, directions = gauge_directions(frames, geometry, dof)
+    identified, directions, unseen, scale = gauge_directions(frames, geometry, dof)
     geo = [k for k, i in enumerate(identified) if i < frames.n_geometry]
     base = np.asarray([identified[k] for k in geo])
     outside = np.asarray([j for j in range(frames.n_geometry) if j not in set(base.tolist())], dtype=int)
@@ -367,7 +370,9 @@ def datum_true_parameters(frames: MeasurementFrames, geometry: AbstractParameter
         equivalent = equivalent + absorbed @ deviation[outside]
     metric = datum_metric(parameter_units(geometry), base)
     g = directions[geo]  # (n_base, k)
-    shift = g @ np.linalg.solve(g.T @ (metric[:, None] * g), g.T @ (metric * equivalent))
+    seen = scale[geo] * equivalent  # in x coordinates, less what the geometry cannot show
+    seen = (seen - unseen[np.ix_(geo, geo)] @ seen) / scale[geo]
+    shift = g @ np.linalg.solve(g.T @ (metric[:, None] * g), g.T @ (metric * seen))
     return unflatten(flat.at[jnp.asarray(base)].add(-jnp.asarray(shift)))
 
 

@@ -113,17 +113,30 @@ def datum_metric(units, index):
 
 
 def gauge_basis(jacobian, is_gauge):
-    """(n, k) the freedoms the k gauge columns of ``jacobian`` (rows, n) duplicate: for each
-    gauge column j, the direction ``e_j + c_j`` with ``c_j = -pinv(J_other) J_j`` on the other
-    columns (minimum norm: no part along directions the other columns cannot see at all, which
-    no datum should fix). ``is_gauge``: (n,) bool, a NumPy array (static). Jit- and
-    vmap-compatible."""
+    """``(basis, unseen)`` for a ``jacobian`` (rows, n) whose k gauge columns duplicate
+    freedoms of the others.
+
+    - `basis`: (n, k) for each gauge column j, the direction ``e_j + c_j`` with
+      ``c_j = -pinv(J_other) J_j`` on the other columns: the minimum-norm combination, with no
+      part along the directions the other columns cannot see at all (a 5-DOF measurement's
+      spin, say).
+    - `unseen`: (n, n) the orthogonal projector onto those directions of the other columns
+      (zero on the gauge columns): what no datum may fix, so that the datum leaves them to the
+      method as it would without the frames.
+
+    ``is_gauge``: (n,) bool, a NumPy array (static). Jit- and vmap-compatible."""
     gauge, other = np.flatnonzero(is_gauge), np.flatnonzero(~is_gauge)
     u, s, vt = jnp.linalg.svd(jacobian[:, other], full_matrices=False)
-    inverse = jnp.where(s > RANK_RTOL * s[..., :1], 1.0 / s, 0.0)
-    combination = -(vt.T * inverse) @ (u.T @ jacobian[:, gauge])  # (n_other, k)
-    basis = jnp.zeros((jacobian.shape[1], gauge.size), dtype=jacobian.dtype)
-    return basis.at[other].set(combination).at[gauge].set(jnp.eye(gauge.size, dtype=jacobian.dtype))
+    seen = s > RANK_RTOL * s[..., :1]
+    combination = -(vt.T * jnp.where(seen, 1.0 / s, 0.0)) @ (u.T @ jacobian[:, gauge])  # (n_other, k)
+    n = jacobian.shape[1]
+    basis = jnp.zeros((n, gauge.size), dtype=jacobian.dtype)
+    basis = basis.at[other].set(combination).at[gauge].set(jnp.eye(gauge.size, dtype=jacobian.dtype))
+    # Directions of the other columns beyond their rank: those of vt's rows that are not seen,
+    # and every direction vt (rows: min(rows, n_other)) does not reach.
+    projector = jnp.eye(other.size, dtype=jacobian.dtype) - (vt.T * seen) @ vt
+    unseen = jnp.zeros((n, n), dtype=jacobian.dtype).at[np.ix_(other, other)].set(projector)
+    return basis, unseen
 
 
 def _datum_rows(manipulator, identified, reference, jacobian, column_scale):
@@ -134,8 +147,9 @@ def _datum_rows(manipulator, identified, reference, jacobian, column_scale):
     number of identified gauge parameters), in the column-scaled coordinates. Among the
     parameters equivalent to the solution along them, the datum takes the one whose geometric
     (non-gauge) parameters deviate least from the reference in tolerance units
-    (:func:`datum_metric`): ``G_geo^T W (p - p_ref)_geo = 0``, the inner constraints of
-    free-network adjustment. The data cannot see these directions, so the rows change nothing
+    (:func:`datum_metric`): ``G_geo^T W (I - P) (p - p_ref)_geo = 0``, the inner constraints of
+    free-network adjustment, with ``P`` the projector onto the directions the geometry's own
+    columns cannot see (which the method handles as without frames). The data cannot see these directions, so the rows change nothing
     else the identification finds.
     """
     gauge = set(manipulator.gauge_parameters)
@@ -144,9 +158,10 @@ def _datum_rows(manipulator, identified, reference, jacobian, column_scale):
     if k == 0:
         return None
     weights = datum_metric(parameter_units(reference), identified)
-    directions = gauge_basis(jacobian, is_gauge)  # (n, k), in x coordinates; p - p_ref = x / D
+    directions, unseen = gauge_basis(jacobian, is_gauge)  # in x coordinates; p - p_ref = x / D
     metric = jnp.where(jnp.asarray(is_gauge), 0.0, jnp.asarray(weights) / column_scale**2)
-    q, _ = jnp.linalg.qr(directions * metric[:, None])
+    rows = (directions * metric[:, None]).T
+    q, _ = jnp.linalg.qr((rows - rows @ unseen).T)
     return q.T
 
 

@@ -108,18 +108,16 @@ def test_exact_data_give_the_frames_and_the_geometry_in_the_datum_frame(name, do
     targets = jaxcal.task_grid(robot, 5)
     aligned = jaxcal.output_errors(robot, identified.geometry, geometry, targets, align=True).statistics()
     raw = jaxcal.output_errors(robot, identified.geometry, geometry, targets).statistics()
+    # In the datum's frame, to the datum's first order (its linear constraints against the
+    # curved family of rigid motions): below a micrometre / microradian. Once a set-up fixes
+    # the frame: the 3-PRS under 6-DOF to rounding; to second order (tens of nanometres) where
+    # 5-DOF hides the spin, or where the tracker's second stage starts from its first.
+    assert float(raw.max_position_error) < 1e-6 and float(raw.max_tilt_error) < 1e-6
     if dof == 6:
-        # In the datum's frame, to the datum's first order (its linear constraints against the
-        # curved family of rigid motions): below a micrometre / microradian.
-        assert float(raw.max_position_error) < 1e-6 and float(raw.max_orientation_error) < 1e-6
-        assert float(aligned.max_position_error) < 1e-7
-        for field in ("instrument_position", "instrument_angles", "target_point"):
-            np.testing.assert_allclose(getattr(identified, field), getattr(true, field), atol=1e-6)
-    else:
-        # 5-DOF: the spin is not measured; what it hides moves the frame, but the machine's own
-        # accuracy, once a set-up fixes the frame, is exact.
-        assert float(aligned.max_position_error) < 1e-9 and float(aligned.max_tilt_error) < 1e-8
-        np.testing.assert_allclose(identified.target_point, true.target_point, atol=1e-6)
+        assert float(raw.max_orientation_error) < 1e-6
+    assert float(aligned.max_position_error) < (1e-12 if (name, dof) == ("3prs", 6) else 1e-7)
+    for field in ("instrument_position", "instrument_angles", "target_point"):
+        np.testing.assert_allclose(getattr(identified, field), getattr(true, field), atol=1e-6)
 
 
 def test_initial_alignment_finds_a_known_instrument_frame():
