@@ -1,81 +1,19 @@
-"""Small dense linear solves written as elementwise arithmetic, for batches of tiny systems.
+"""Tiny matrix products and sums written out as elementwise arithmetic, for batched kinematics.
 
-``jnp.linalg.solve`` calls LAPACK (``getrf`` + ``getrs``), and XLA's CPU backend runs a batch
-of such solves (what ``vmap`` over poses makes of it) as one LAPACK call per matrix: for the
-6 x 6 loop-closure systems of a few hundred poses the calls' overhead is most of the time.
-:func:`small_solve` does the same Gaussian elimination with partial pivoting, but unrolled in
-Python over the ``n`` columns (n up to about 8), on whole rows and columns: every operation is
-then elementwise over whatever batch axes the arrays carry (``vmap`` over poses, over
-tangents), and XLA fuses them into a few vectorised loops. No LAPACK call. (Written on the
-matrix entries as separate arrays it was 200 times slower: XLA's CPU fusion copied the
-elimination chain into every consumer.)
+Under ``vmap`` over poses (and ``jacfwd``'s tangents), a ``jnp.matmul`` of 3 x 3 rotations or a
+``jnp.sum`` over a 3-vector becomes a batched ``dot_general`` or a reduction that XLA's CPU
+backend runs as a kernel of its own per call site; written out, they fuse with the elementwise
+code around them. In the rotations, the measurement model and the 3-PRS constraint this made
+the identification Jacobian about 2x faster at N = 200 and N = 1000 poses (issue 15), for
+about 15 % more compilation time (a fresh ``jaxcal calibrate``, 12.4 -> 14.3 s).
 
-- Pivoting: at column ``k`` the row with the largest ``|a[i, k]|`` (``i >= k``; the first of
-  equal ones, as LAPACK) is chosen by comparisons and moved up by ``jnp.where`` selects, so
-  every batch element pivots on its own.
-- Exactness: the same algorithm as LAPACK's ``getrf``/``getrs`` (row-wise, multipliers by
-  the reciprocal of the pivot); results agree with ``numpy.linalg.solve`` to rounding. A
-  singular matrix gives ``inf``/``nan``, as LAPACK's solve does.
-- Sharing: the elimination of ``a`` does not depend on ``b``, so under ``vmap`` over right-hand
-  sides only (``jax.jacfwd``'s tangents, say) it is done once, not once per right-hand side.
-- Differentiable: only differentiable primitives (products, sums, reciprocals, selects with
-  ``a``-dependent predicates), so ``jvp``, ``grad`` and higher derivatives go through it.
-
-The cost grows as n^3 operations per batch element (and the program as n^3 operations): meant
-for n <= ~8; larger systems should use ``jnp.linalg.solve``.
+A Newton step solved the same way (Gaussian elimination unrolled over the 6 x 6 system) gained
+another 1.1x at N = 200 for 24-41 % more compilation time, and as a ``fori_loop`` it was slower
+than LAPACK: the Newton step keeps ``jnp.linalg.solve``.
 """
 
+
 import jax.numpy as jnp
-
-
-def small_solve(a, b):
-    """Solve ``a x = b`` by unrolled Gaussian elimination with partial pivoting.
-
-    **Arguments:**
-
-    - `a`: (n, n) the matrix (n static and small, up to about 8).
-    - `b`: (n,) one right-hand side, or (n, k) k of them.
-
-    Returns ``x`` with the shape of ``b``. Batch with ``jax.vmap``. Jit-, vmap- and
-    differentiation-compatible.
-    """
-    a = jnp.asarray(a)
-    b = jnp.asarray(b)
-    n = a.shape[-1]
-    if a.shape != (n, n):
-        raise ValueError(f"small_solve: a must be (n, n), got shape {a.shape}")
-    vector = b.ndim == 1
-    if vector:
-        b = b[:, None]
-    if b.ndim != 2 or b.shape[0] != n:
-        raise ValueError(f"small_solve: b must be ({n},) or ({n}, k), got shape {b.shape}")
-    dtype = jnp.result_type(a, b)
-    a, b = a.astype(dtype), b.astype(dtype)
-    index = jnp.arange(n)
-    reciprocals = []
-    for k in range(n):
-        if k + 1 < n:
-            # Pivot: the first row p >= k with the largest |a[p, k]|; swap rows k and p.
-            p = jnp.argmax(jnp.where(index >= k, jnp.abs(a[:, k]), -1.0))
-            at_k, at_p = (index == k)[:, None], (index == p)[:, None]
-            a = jnp.where(at_k, a[p], jnp.where(at_p, a[k], a))
-            b = jnp.where(at_k, b[p], jnp.where(at_p, b[k], b))
-        inverse = 1.0 / a[k, k]
-        reciprocals.append(inverse)
-        if k + 1 < n:
-            # Eliminate column k below the pivot (rows above it are left as they are).
-            factor = jnp.where(index > k, a[:, k] * inverse, 0.0)
-            a = a - factor[:, None] * a[k][None, :]
-            b = b - factor[:, None] * b[k][None, :]
-    # Back substitution on the upper triangle.
-    x = [None] * n
-    for i in reversed(range(n)):
-        value = b[i]
-        for j in range(i + 1, n):
-            value = value - a[i, j] * x[j]
-        x[i] = value * reciprocals[i]
-    out = jnp.stack(x)
-    return out[:, 0] if vector else out
 
 
 def small_matmul(a, b):
