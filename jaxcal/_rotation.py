@@ -12,8 +12,6 @@ for ``|beta| < pi/2``.
 
 import jax.numpy as jnp
 
-from ._small_linalg import small_matmul
-
 
 def rotation_x(angle):
     """Rotation matrix (3, 3) about x by ``angle`` (rad)."""
@@ -38,9 +36,17 @@ def rotation_z(angle):
 
 def rotation_from_angles(angles):
     """``Rx(alpha) @ Ry(beta) @ Rz(gamma)`` (3, 3) from ``angles = (alpha, beta, gamma)`` (3,), rad."""
-    return small_matmul(
-        small_matmul(rotation_x(angles[0]), rotation_y(angles[1])), rotation_z(angles[2])
-    )
+    # The product written out entry by entry: elementwise code that fuses under vmap, in
+    # forward and reverse mode (two 3 x 3 products were batched matmuls; written out as
+    # products and sums, they slowed reverse mode through the design studies by 1.5x).
+    ca, sa = jnp.cos(angles[0]), jnp.sin(angles[0])
+    cb, sb = jnp.cos(angles[1]), jnp.sin(angles[1])
+    cg, sg = jnp.cos(angles[2]), jnp.sin(angles[2])
+    return jnp.stack([
+        jnp.stack([cb * cg, -cb * sg, sb]),
+        jnp.stack([ca * sg + sa * sb * cg, ca * cg - sa * sb * sg, -sa * cb]),
+        jnp.stack([sa * sg - ca * sb * cg, sa * cg + ca * sb * sg, ca * cb]),
+    ])
 
 
 def angles_from_rotation(rotation):
@@ -68,9 +74,9 @@ def direction_from_tilts(tilts):
 
     Two tilt angles (rad) about x and y; regular at the vertical, where azimuth/elevation is not.
     """
-    return small_matmul(
-        small_matmul(rotation_x(tilts[0]), rotation_y(tilts[1])), jnp.array([0.0, 0.0, 1.0])
-    )
+    ca, sa = jnp.cos(tilts[0]), jnp.sin(tilts[0])
+    cb, sb = jnp.cos(tilts[1]), jnp.sin(tilts[1])
+    return jnp.stack([sb, -sa * cb, ca * cb])  # written out, as rotation_from_angles
 
 
 def direction_from_azimuth_elevation(azimuth_elevation):
