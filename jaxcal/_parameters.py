@@ -38,32 +38,35 @@ def flatten_parameters(params: AbstractParameters):
     return ravel_pytree(params)
 
 
+def _array_fields(params: AbstractParameters):
+    """``(owner, field name, value)`` of every array field, in the flat order: a field that is
+    itself an :class:`AbstractParameters` (the manipulator's geometry inside
+    :class:`jaxcal.FramedParameters`) gives its own fields in its place; a field that is None
+    gives none (it is no leaf of the pytree either)."""
+    for field in dataclasses.fields(params):
+        value = getattr(params, field.name)
+        if isinstance(value, AbstractParameters):
+            yield from _array_fields(value)
+        elif value is not None:
+            yield type(params), field.name, value
+
+
 def parameter_names(params: AbstractParameters) -> list:
     """Readable names of the entries of the flat parameter vector, in its order.
 
     A field ``base_point`` of shape (3, 3) with labels ``("x", "y", "z")`` gives
-    ``base_point[0].x, base_point[0].y, ..., base_point[2].z``.
-
-    A field that is itself an :class:`AbstractParameters` (the manipulator's geometry inside
-    :class:`jaxcal.FramedParameters`) contributes its own names, unprefixed; a field that is
-    None contributes none (it is no leaf of the pytree either).
+    ``base_point[0].x, base_point[0].y, ..., base_point[2].z``. Nested parameters (the geometry
+    inside :class:`jaxcal.FramedParameters`) keep their own names, unprefixed.
     """
     names = []
-    for field in dataclasses.fields(params):
-        value = getattr(params, field.name)
-        if value is None:
-            continue
-        if isinstance(value, AbstractParameters):
-            names.extend(parameter_names(value))
-            continue
-        shape = np.shape(value)
-        labels = type(params).component_labels.get(field.name)
-        for index in np.ndindex(shape):
+    for owner, field, value in _array_fields(params):
+        labels = owner.component_labels.get(field)
+        for index in np.ndindex(np.shape(value)):
             if labels is not None:
                 leading, last = index[:-1], labels[index[-1]]
             else:
                 leading, last = index, None
-            name = field.name + "".join(f"[{i}]" for i in leading)
+            name = field + "".join(f"[{i}]" for i in leading)
             names.append(name if last is None else f"{name}.{last}")
     return names
 
@@ -71,15 +74,8 @@ def parameter_names(params: AbstractParameters) -> list:
 def parameter_units(params: AbstractParameters) -> list:
     """Unit (``"m"`` or ``"rad"``) of each entry of the flat parameter vector."""
     units = []
-    for field in dataclasses.fields(params):
-        value = getattr(params, field.name)
-        if value is None:
-            continue
-        if isinstance(value, AbstractParameters):
-            units.extend(parameter_units(value))
-            continue
-        size = int(np.size(value))
-        units.extend([type(params).units[field.name]] * size)
+    for owner, field, value in _array_fields(params):
+        units.extend([owner.units[field]] * int(np.size(value)))
     return units
 
 

@@ -111,9 +111,13 @@ def test_every_rule_gives_a_working_calibration_under_five_dof(rule, method):
 
 
 def test_sweep_equals_the_loop():
-    # Each identification stops within step_tolerance of its fixed point, so a batched and a
-    # single run (the same arithmetic in another order) agree to about that tolerance: run
-    # them to 1e-12 (m, rad), and ask for that.
+    # A batched and a single run (the same arithmetic in another order) stop where the next
+    # update would move no parameter by more than step_tolerance: a bound on the update, not on
+    # the distance to the fixed point, which along a slowly converging direction is somewhat
+    # more. Run them to 1e-12 (m, rad), the smallest the updates' rounding lets them reach
+    # (1e-13 is not reached in 40 iterations), and ask for a few tolerances, 3e-12. (Asked for
+    # one, they differed by 2.3e-12, in one parameter of 1.7e-4 rad, once the kinematics' tiny
+    # products were written out, issue 15.)
     problem, _, _, _ = _case("3prs", 5, 5)
     options = dict(step_tolerance=1e-12, max_iterations=40)
     for method, grid in (("re", jnp.array([1e-9, 1e-6, 1e-3])), ("tsvd", jnp.array([20, 26, 32]))):
@@ -121,7 +125,7 @@ def test_sweep_equals_the_loop():
         for i in range(grid.shape[0]):
             single = jaxcal.identify(problem, jaxcal.make_solver(method, grid[i]), **options)
             assert jaxcal.status_names(swept.status)[i] == str(jaxcal.status_names(single.status)) == "converged"
-            np.testing.assert_allclose(_flat(_entry(swept.params, i)), _flat(single.params), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(_flat(_entry(swept.params, i)), _flat(single.params), rtol=0, atol=3e-12)
             np.testing.assert_allclose(swept.final_residual_norm[i], single.final_residual_norm, rtol=1e-10)
 
 
