@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 from nbclient import NotebookClient
 
+from conftest import TEST_CACHE
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -21,8 +23,11 @@ def reproduction(tmp_path_factory):
     # The installed command, in a process of its own (the study compiles many programs).
     directory = tmp_path_factory.mktemp("reproduction")
     # Four realisations: the pipeline and its report, not the verdicts (which need the default's 24).
+    # It shares the test run's persistent compilation cache (JAXCAL_CACHE_DIR, which the CLI
+    # reads): a later run on the same machine loads the study's programs instead of compiling.
     result = subprocess.run([shutil.which("jaxcal"), "reproduce", "--quick", "--trials", "4", "--out", str(directory),
-                             "--json"], capture_output=True, text=True, timeout=1200)
+                             "--json"], capture_output=True, text=True, timeout=1200,
+                            env=dict(os.environ, JAXCAL_CACHE_DIR=TEST_CACHE))
     assert result.returncode == 0, result.stderr[-3000:]
     assert "writing report.md" in result.stderr  # the stages report their progress
     return directory
@@ -73,8 +78,9 @@ _MONTE_CARLO = textwrap.dedent(
     import json, sys
     import jax, numpy as np
     import jaxcal
+from conftest import TEST_CACHE
     from jaxcal.study import StudySettings, monte_carlo, trial_keys
-    jaxcal.configure()
+    jaxcal.configure(compilation_cache=sys.argv[1])  # the test run's cache
     settings = StudySettings(n_poses=16, ridge_grid_size=6, max_iterations=8)
     robot = jaxcal.get_model("3prs")
     out = monte_carlo(robot, 6, settings, trial_keys(3, robot.name, 5), jaxcal.task_grid(robot, 2),
@@ -91,7 +97,7 @@ _MONTE_CARLO = textwrap.dedent(
 
 def _start_monte_carlo(devices):
     env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
-    return subprocess.Popen([sys.executable, "-c", _MONTE_CARLO], stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-c", _MONTE_CARLO, TEST_CACHE], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
 
 
