@@ -78,7 +78,6 @@ _MONTE_CARLO = textwrap.dedent(
     import json, sys
     import jax, numpy as np
     import jaxcal
-from conftest import TEST_CACHE
     from jaxcal.study import StudySettings, monte_carlo, trial_keys
     jaxcal.configure(compilation_cache=sys.argv[1])  # the test run's cache
     settings = StudySettings(n_poses=16, ridge_grid_size=6, max_iterations=8)
