@@ -13,7 +13,7 @@ from ._compensation_table import CompensationTable, InterpolationError, compensa
 from ._config import configure, enable_compilation_cache
 from ._data import CalibrationData
 from ._errors import IdentificationError, JaxcalError, JaxcalInputError
-from ._evaluation import OutputErrors, OutputErrorStatistics, output_error_statistics, output_errors, rigid_alignment
+from ._evaluation import OutputErrors, OutputErrorStatistics, output_error_statistics, output_errors
 from ._frames import (
     FramedParameters,
     MeasurementFrames,
@@ -75,7 +75,7 @@ from ._parameters import (
 from ._prior import prior_standard_deviations
 from ._problem import CalibrationProblem, Linearisation
 from ._robust import OUTLIER_WEIGHT, PoseResiduals, RobustLoss, pose_residuals
-from ._rotation import angles_from_rotation, rotation_from_angles
+from ._rotation import angles_from_rotation, rigid_alignment, rotation_from_angles
 from ._simulation import ANGLE_ERROR, LENGTH_ERROR, perturb_parameters, plant_blunders, simulate_measurements
 from ._stages import Staged, refined_problem, second_stage, second_stage_batch
 from ._solvers import AbstractSolver, LeastSquares, LinearStep, Ridge, StackedSolver, TruncatedSVD, stack_solvers

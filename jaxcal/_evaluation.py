@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from ._kinematics import forward_kinematics, inverse_kinematics
 from ._manipulator import AbstractManipulator
 from ._parameters import AbstractParameters
-from ._rotation import rotation_from_angles
+from ._rotation import rigid_alignment, rotation_from_angles
 
 
 class OutputErrors(eqx.Module):
@@ -132,19 +132,6 @@ def pose_errors(target_pose, achieved_pose, tool_point):
     z = (body[1, 0] - body[0, 1]) / (4.0 * w)
     spin = jnp.abs(2.0 * jnp.arctan2(z, w))
     return jnp.linalg.norm(p_achieved - p_target), orientation, tilt, spin
-
-
-def rigid_alignment(source, target, ok):
-    """``(rotation (3, 3), translation (3,))`` of the rigid motion that brings the points
-    ``source`` (N, 3) closest to ``target`` (N, 3) in least squares, over the rows ``ok`` (N,)
-    (Kabsch: the SVD of the centred cross-covariance, reflections excluded)."""
-    weight = ok / jnp.maximum(jnp.sum(ok), 1)
-    source_mean, target_mean = weight @ source, weight @ target
-    covariance = ((source - source_mean) * weight[:, None]).T @ (target - target_mean)
-    u, _, vt = jnp.linalg.svd(covariance)
-    flip = jnp.sign(jnp.linalg.det(vt.T @ u.T))
-    rotation = vt.T @ jnp.diag(jnp.array([1.0, 1.0, flip])) @ u.T
-    return rotation, target_mean - rotation @ source_mean
 
 
 def _moved(pose, rotation, translation, tool_point):

@@ -67,7 +67,7 @@ from ._manipulator import AbstractManipulator
 from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
 from ._problem import datum_metric, gauge_basis
-from ._rotation import angles_from_rotation, rotation_from_angles
+from ._rotation import angles_from_rotation, rigid_alignment, rotation_from_angles
 from ._small_linalg import small_matmul
 
 _XYZ = ("x", "y", "z")
@@ -298,20 +298,6 @@ def gauge_directions(frames: MeasurementFrames, geometry: AbstractParameters = N
     return identified, np.asarray(basis) / scale[:, None], np.asarray(unseen), scale
 
 
-def _rigid_fit(source, target):
-    """Rotation (3, 3) and translation (3,) with ``target ~= R source + t``, least squares
-    (Kabsch / Horn: the SVD of the centred cross-covariance, reflection excluded)."""
-    source_mean, target_mean = source.mean(axis=0), target.mean(axis=0)
-    u, s, vt = np.linalg.svd((source - source_mean).T @ (target - target_mean))
-    if s[1] <= 1e-9 * max(s[0], 1e-300):
-        raise JaxcalInputError(
-            "the measured positions lie on a line: the instrument frame cannot be aligned (measure poses that span a plane)"
-        )
-    flip = np.sign(np.linalg.det(vt.T @ u.T))
-    rotation = vt.T @ np.diag([1.0, 1.0, flip]) @ u.T
-    return rotation, target_mean - rotation @ source_mean
-
-
 def initial_alignment(
     frames: MeasurementFrames, data: CalibrationData, measurement: Measurement, reference: FramedParameters = None
 ) -> FramedParameters:
@@ -337,11 +323,17 @@ def initial_alignment(
             f"forward kinematics of the reference model failed at pose {int(np.flatnonzero(~converged)[0]) + 1}"
         )
     use = np.asarray(data.row_weights) > 0
-    rotation, translation = _rigid_fit(np.asarray(predicted)[use, :3], np.asarray(data.measured)[use, :3])
+    measured = np.asarray(data.measured)[use, :3]
+    spread = np.linalg.svd(measured - measured.mean(axis=0), compute_uv=False)
+    if spread[1] <= 1e-9 * max(spread[0], 1e-300):
+        raise JaxcalInputError(
+            "the measured positions lie on a line: the instrument frame cannot be aligned (measure poses that span a plane)"
+        )
+    rotation, translation = rigid_alignment(predicted[:, :3], data.measured[:, :3], jnp.asarray(use))
     return eqx.tree_at(
         lambda p: (p.instrument_position, p.instrument_angles),
         reference,
-        (jnp.asarray(translation), angles_from_rotation(jnp.asarray(rotation))),
+        (translation, angles_from_rotation(rotation)),
     )
 
 

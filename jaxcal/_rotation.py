@@ -92,3 +92,16 @@ def direction_from_azimuth_elevation(azimuth_elevation):
             jnp.sin(elevation),
         ]
     )
+
+
+def rigid_alignment(source, target, ok):
+    """``(rotation (3, 3), translation (3,))`` of the rigid motion that brings the points
+    ``source`` (N, 3) closest to ``target`` (N, 3) in least squares, over the rows ``ok`` (N,)
+    (Kabsch: the SVD of the centred cross-covariance, reflections excluded)."""
+    weight = ok / jnp.maximum(jnp.sum(ok), 1)
+    source_mean, target_mean = weight @ source, weight @ target
+    covariance = ((source - source_mean) * weight[:, None]).T @ (target - target_mean)
+    u, _, vt = jnp.linalg.svd(covariance)
+    flip = jnp.sign(jnp.linalg.det(vt.T @ u.T))
+    rotation = vt.T @ jnp.diag(jnp.array([1.0, 1.0, flip])) @ u.T
+    return rotation, target_mean - rotation @ source_mean

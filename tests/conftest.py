@@ -29,6 +29,19 @@ def run_cli(capsys, *argv):
     return code, out, err
 
 
+def executed_notebook_outputs(notebook, tmp_path):
+    """Execute a notebook (nbformat) in ``tmp_path``; check that every code cell ran without an
+    error; return the outputs of all its cells."""
+    from nbclient import NotebookClient
+
+    NotebookClient(notebook, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    code = [cell for cell in notebook.cells if cell.cell_type == "code"]
+    assert all(cell.get("execution_count") for cell in code)  # every cell ran
+    outputs = [o for cell in code for o in cell.get("outputs", [])]
+    assert not [o for o in outputs if o.output_type == "error"]
+    return outputs
+
+
 def perturbed_parameters(params, key):
     """Nominal parameters plus the default simulated errors (0.1 mm, 1 mrad std)."""
     return jaxcal.perturb_parameters(params, key)

@@ -4,7 +4,7 @@ T = 4 machines, a 3 x 3 design map)."""
 import os
 
 import nbformat
-from nbclient import NotebookClient
+from conftest import executed_notebook_outputs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -16,12 +16,7 @@ def test_design_notebook_runs(tmp_path, monkeypatch):
     # implicit kinematics); without LLVM's optimisation passes it takes a third less, and the
     # numbers the notebook prints are the same.
     monkeypatch.setenv("XLA_FLAGS", (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip())
-    NotebookClient(notebook, timeout=600, kernel_name="python3",
-                   resources={"metadata": {"path": str(tmp_path)}}).execute()
-    code = [cell for cell in notebook.cells if cell.cell_type == "code"]
-    assert all(cell.get("execution_count") for cell in code)  # every cell ran
-    outputs = [o for cell in code for o in cell.get("outputs", [])]
-    assert not [o for o in outputs if o.output_type == "error"]
+    outputs = executed_notebook_outputs(notebook, tmp_path)
     text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
     assert "optimised" in text and "max position error median" in text and "best on the map" in text
     # The criterion over the optimisation, the poses, the Monte Carlo distributions, the map.

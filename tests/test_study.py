@@ -11,9 +11,8 @@ import textwrap
 import nbformat
 import numpy as np
 import pytest
-from nbclient import NotebookClient
 
-from conftest import TEST_CACHE
+from conftest import TEST_CACHE, executed_notebook_outputs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -119,15 +118,10 @@ def test_monte_carlo_sharded_over_four_devices_equals_one_device():
         np.testing.assert_allclose(four[name], one[name], rtol=1e-9, atol=1e-15)
 
 
-def test_notebook_runs(tmp_path):
+def test_notebook_runs(tmp_path, monkeypatch):
     notebook = nbformat.read(os.path.join(ROOT, "notebooks", "reproduce.ipynb"), as_version=4)
-    os.environ["JAXCAL_NOTEBOOK_QUICK"] = "1"
-    NotebookClient(notebook, timeout=600, kernel_name="python3",
-                   resources={"metadata": {"path": str(tmp_path)}}).execute()
-    code = [cell for cell in notebook.cells if cell.cell_type == "code"]
-    assert all(cell.get("execution_count") for cell in code)  # every cell ran
-    outputs = [o for cell in code for o in cell.get("outputs", [])]
-    assert not [o for o in outputs if o.output_type == "error"]
+    monkeypatch.setenv("JAXCAL_NOTEBOOK_QUICK", "1")  # for this test only, not the rest of the worker
+    outputs = executed_notebook_outputs(notebook, tmp_path)
     # The summary cells print their results, and the two figure cells show their plots.
     assert any(o.output_type == "stream" and "max position error" in o.get("text", "") for o in outputs)
     images = [o for o in outputs if o.output_type == "display_data" and "image/png" in o.get("data", {})]
