@@ -75,6 +75,7 @@ from ._parameters import (
 from ._prior import prior_standard_deviations
 from ._problem import CalibrationProblem, Linearisation
 from ._robust import OUTLIER_WEIGHT, PoseResiduals, RobustLoss, pose_residuals
+from ._root import NewtonOptions
 from ._rotation import angles_from_rotation, rigid_alignment, rotation_from_angles
 from ._simulation import ANGLE_ERROR, LENGTH_ERROR, perturb_parameters, plant_blunders, simulate_measurements
 from ._stages import Staged, refined_problem, second_stage, second_stage_batch
@@ -116,6 +117,7 @@ __all__ = [
     "MeasurementFile",
     "MeasurementFrames",
     "MeasurementSetup",
+    "NewtonOptions",
     "OUTLIER_WEIGHT",
     "OutputErrorStatistics",
     "OutputErrors",

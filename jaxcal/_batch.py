@@ -11,6 +11,8 @@
 Every result has a leading axis; failures are flags in it, never exceptions.
 """
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -60,14 +62,37 @@ def identify_batch(
     max_iterations: int = DEFAULT_MAX_ITERATIONS,
     step_tolerance: float = DEFAULT_STEP_TOLERANCE,
     divergence_factor: float = DEFAULT_DIVERGENCE_FACTOR,
+    chunk_size: int = None,
 ) -> IdentificationResult:
     """B identifications at once: ``problems`` (from :func:`problem_batch` or
-    :func:`stack_problems`) and a stack of B ``solvers``, entry by entry."""
+    :func:`stack_problems`) and a stack of B ``solvers``, entry by entry.
+
+    ``chunk_size``: run the batch that many entries at a time (the last chunk padded with
+    copies of the last entry, whose results are dropped), each chunk one call of the same
+    compiled program. Batches of every size then share one program instead of compiling
+    one each, and each chunk stops when its own entries have (a vmapped loop runs until its
+    slowest entry stops). Every chunk solves as if its stack held least squares (about 2 %
+    of a pass; see :class:`jaxcal.StackedSolver`), so that stacks with and without it share
+    the program too. None: the whole batch in one call.
+    """
     stacked = stack_solvers([solvers])
     size = _batch_size(problems)
     if stack_size(stacked) != size:
         raise JaxcalInputError(f"{stack_size(stacked)} solvers for a batch of {size} problems")
-    return _identify_batch(problems, stacked, _options(max_iterations, step_tolerance, divergence_factor))
+    options = _options(max_iterations, step_tolerance, divergence_factor)
+    if chunk_size is None:
+        return _identify_batch(problems, stacked, options)
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise JaxcalInputError(f"chunk_size must be a positive integer or None, got {chunk_size!r}")
+    stacked = dataclasses.replace(stacked, has_least_squares=True)
+    padded = (problems, stacked)
+    if size % chunk_size:
+        padded = _pad_with_last(padded, chunk_size - size % chunk_size)
+    chunks = [
+        _identify_batch(*_chunk(padded, jnp.asarray(start), chunk_size), options)
+        for start in range(0, size, chunk_size)
+    ]
+    return _first(_concatenate(tuple(chunks)), size)
 
 
 def _batch_size(problems: CalibrationProblem) -> int:
@@ -117,14 +142,38 @@ def stack_problems(problems) -> CalibrationProblem:
     return eqx.combine(stacked, static[0])
 
 
+# The batch helpers are compiled as one program each: run op by op, every array of a problem
+# (a few dozen) compiled a broadcast or a concatenation of its own shape.
+@eqx.filter_jit
+def _repeat(tree, count: int):
+    return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), tree)
+
+
+@eqx.filter_jit
+def _concatenate(trees):
+    return jax.tree_util.tree_map(lambda *leaves: jnp.concatenate(leaves), *trees)
+
+
+@eqx.filter_jit
+def _pad_with_last(tree, count: int):
+    return jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], count, axis=0)]), tree)
+
+
+@eqx.filter_jit
+def _chunk(tree, start, size: int):
+    return jax.tree_util.tree_map(lambda a: jax.lax.dynamic_slice_in_dim(a, start, size), tree)
+
+
+@eqx.filter_jit
+def _first(tree, size: int):
+    return jax.tree_util.tree_map(lambda a: a[:size], tree)
+
+
 def repeat_problem(problem: CalibrationProblem, count: int) -> CalibrationProblem:
-    """``problem`` repeated ``count`` times as a batch (the arrays broadcast, not copied)."""
-    dynamic, static = eqx.partition(problem, eqx.is_array)
-    return eqx.combine(jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), dynamic), static)
+    """``problem`` repeated ``count`` times as a batch."""
+    return _repeat(problem, int(count))
 
 
 def concatenate_problems(batches) -> CalibrationProblem:
     """Batches of problems joined along their leading axis."""
-    dynamic, static = zip(*(eqx.partition(p, eqx.is_array) for p in batches))
-    joined = jax.tree_util.tree_map(lambda *leaves: jnp.concatenate(leaves), *dynamic)
-    return eqx.combine(joined, static[0])
+    return _concatenate(tuple(batches))

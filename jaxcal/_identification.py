@@ -192,7 +192,11 @@ def identification_loop(problem, solver, options: IdentificationOptions) -> "Ide
         return (state.broke_down == _RUNNING) & (state.k < max_iterations) & (size > step_tolerance) & jnp.isfinite(size)
 
     def body(state):
-        x = state.x + state.step.step
+        # Under vmap the loop runs every lane until the last one stops, and the lanes that have
+        # stopped are computed and thrown away: they linearise at their accepted iterate, where
+        # forward kinematics converges at once from its configurations (not again at a point
+        # where it failed, for as many Newton iterations as it allows).
+        x = jnp.where(keep_going(state), state.x + state.step.step, state.x)
         linearisation = problem.linearise(x, state.linearisation.configurations)
         step, norm = solve(linearisation, state.weights, x)
         weights = state.weights

@@ -16,6 +16,7 @@ from ._kinematics import check_batch_shape, forward_kinematics
 from ._manipulator import AbstractManipulator
 from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters
+from ._root import NewtonOptions
 
 
 class IdentificationJacobian(eqx.Module):
@@ -77,6 +78,7 @@ def identification_jacobian(
     measurement: Measurement,
     columns: tuple = None,
     initial_configurations=None,
+    newton: NewtonOptions = NewtonOptions(),
 ) -> IdentificationJacobian:
     """Identification Jacobian at actuator inputs ``actuators`` (N, n_actuators), m.
 
@@ -84,8 +86,8 @@ def identification_jacobian(
     :func:`jaxcal.parameter_names` for its order), or only with respect to its entries
     ``columns`` (a tuple of flat indices, for example a base parameter set), which costs one
     forward pass per column. ``initial_configurations`` (N, n_configuration) warm-start the
-    forward kinematics of each pose (the home configuration by default). Jit- and
-    vmap-compatible.
+    forward kinematics of each pose (the home configuration by default); ``newton`` sets its
+    iteration limits (:class:`jaxcal.NewtonOptions`). Jit- and vmap-compatible.
     """
     actuators = _check_actuator_batch(manipulator, actuators)
     flat, unflatten = flatten_parameters(params)
@@ -97,7 +99,7 @@ def identification_jacobian(
         )
 
     def measured(selected, q, start):
-        fk = forward_kinematics(manipulator, unflatten(flat.at[index].set(selected)), q, start)
+        fk = forward_kinematics(manipulator, unflatten(flat.at[index].set(selected)), q, start, newton)
         prediction = measurement.measure(fk.pose)
         return prediction, (prediction, fk.converged, fk.configuration)
 

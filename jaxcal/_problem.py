@@ -38,6 +38,7 @@ from ._manipulator import AbstractManipulator
 from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
 from ._prior import prior_precision
+from ._root import NewtonOptions
 from ._robust import RobustLoss, check_robust
 
 
@@ -83,8 +84,19 @@ def _check_data(manipulator, measurement, data):
         )
 
 
+#: Forward kinematics warm-started from the previous iterate's configurations converges in a
+#: few Newton steps (3-5 to the step tolerance); one that has not converged in 20 has lost its
+#: assembly (a step of the identification that went too far) and is reported as failed. Left
+#: at the cold start's 60, such a pose held a whole vmapped batch of identifications for 60
+#: Newton steps at every update (the tracker's grid of 200: 12.7 -> 6.7 s, issue 15).
+WARM_START_NEWTON = NewtonOptions(max_iterations=20)
+
+
 def _weighted_rows(manipulator, measurement, data, params, identified, configurations):
-    jac = identification_jacobian(manipulator, params, data.actuators, measurement, identified, configurations)
+    newton = NewtonOptions() if configurations is None else WARM_START_NEWTON
+    jac = identification_jacobian(
+        manipulator, params, data.actuators, measurement, identified, configurations, newton
+    )
     weights = measurement.weights[None, :] * data.row_weights[:, None]
     residual = ((data.measured - jac.prediction) * weights).reshape(-1)
     jacobian = (jac.jacobian * weights[:, :, None]).reshape(residual.shape[0], -1)

@@ -16,6 +16,9 @@ TEST_CACHE = os.environ.get("JAXCAL_TEST_CACHE_DIR") or os.path.join(
     tempfile.gettempdir(), f"jaxcal-test-cache-{os.getuid()}"
 )
 jaxcal.configure(compilation_cache=TEST_CACHE)
+# The jaxcal command (run in this process by run_cli, or as a subprocess) uses the same cache
+# rather than the user's default one.
+os.environ["JAXCAL_CACHE_DIR"] = TEST_CACHE
 
 MODEL_NAMES = ("3prs", "ru-pus-prs")
 

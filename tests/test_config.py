@@ -84,3 +84,36 @@ def test_a_second_process_loads_its_programs_from_the_persistent_cache(tmp_path)
     assert first.get("/jax/compilation_cache/cache_misses", 0) >= 1
     assert second.get("/jax/compilation_cache/cache_misses", 0) == 0
     assert second["/jax/compilation_cache/cache_hits"] == requests >= 1
+
+
+def _jaxcal_fk(env):
+    done = subprocess.run([sys.executable, "-m", "jaxcal", "fk", "--model", "3prs", "--q", "0.3,0.3,0.3"],
+                          capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done
+
+
+def test_the_command_keeps_its_programs_in_the_user_cache_unless_told_otherwise(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "JAXCAL_CACHE_DIR"}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "xdg")
+    _jaxcal_fk(env)
+    default = tmp_path / "xdg" / "jaxcal" / "xla"
+    assert default.is_dir() and any(default.iterdir())  # programs written there
+    assert default.stat().st_mode & 0o077 == 0  # private: JAX loads what it finds as code
+
+    chosen = tmp_path / "chosen"
+    _jaxcal_fk(dict(env, JAXCAL_CACHE_DIR=str(chosen)))
+    assert any(chosen.iterdir())
+
+    env["XDG_CACHE_HOME"] = str(tmp_path / "other")
+    for off in ("off", ""):
+        _jaxcal_fk(dict(env, JAXCAL_CACHE_DIR=off))
+    assert not (tmp_path / "other").exists()
+
+
+def test_a_cache_directory_that_cannot_be_made_is_a_warning_not_a_failure(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    done = _jaxcal_fk(dict(os.environ, JAXCAL_CACHE_DIR=str(blocker / "cache")))
+    assert "warning: no compilation cache" in done.stderr
+    assert "z" in done.stdout  # the pose was printed

@@ -236,6 +236,31 @@ def test_one_batch_of_mixed_solvers_equals_separate_identifications():
         assert int(batch.iterations[i]) == int(single.iterations)
 
 
+def test_a_batch_run_in_chunks_equals_the_batch_in_one_call():
+    # 5 entries in chunks of 2: two full chunks and one padded with copies of the last entry.
+    # Least squares diverges on this 5-DOF problem, so the chunks stop after different numbers
+    # of updates; every entry must still be what the one-call batch gives.
+    problem, _, _, _ = _case("3prs", 5, 10)
+    solvers = jaxcal.stack_solvers([jaxcal.LeastSquares(), jaxcal.Ridge(jnp.asarray([1e-8, 1e-3])),
+                                    jaxcal.TruncatedSVD(jnp.asarray([20, 28]))])
+    problems = jaxcal.repeat_problem(problem, 5)
+    whole = jaxcal.identify_batch(problems, solvers, max_iterations=8)
+    chunked = jaxcal.identify_batch(problems, solvers, max_iterations=8, chunk_size=2)
+    assert chunked.iterations.shape == (5,)
+    assert list(jaxcal.status_names(chunked.status)) == list(jaxcal.status_names(whole.status))
+    assert "converged" in set(jaxcal.status_names(whole.status)) != {"converged"}
+    np.testing.assert_array_equal(chunked.iterations, whole.iterations)
+    np.testing.assert_allclose(_flat(chunked.params), _flat(whole.params), rtol=0, atol=1e-12)
+    # A stack without least squares runs the program of one with it: the same steps.
+    no_ls = jaxcal.stack_solvers([jaxcal.TruncatedSVD(jnp.asarray([20, 28]))])
+    np.testing.assert_allclose(
+        _flat(jaxcal.identify_batch(jaxcal.repeat_problem(problem, 2), no_ls, max_iterations=8, chunk_size=4).params),
+        _flat(_entry(whole.params, slice(3, 5))), rtol=0, atol=1e-12)
+    for bad in (0, 2.5, True):
+        with pytest.raises(jaxcal.JaxcalInputError, match="chunk_size must be a positive integer"):
+            jaxcal.identify_batch(problems, solvers, chunk_size=bad)
+
+
 def test_a_batch_of_problems_equals_problems_built_one_by_one():
     problem, true, _, _ = _case("3prs", 6, 10)
     keys = jax.random.split(jax.random.PRNGKey(3), 2)

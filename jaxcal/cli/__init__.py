@@ -189,12 +189,37 @@ _COMMANDS = {
 }
 
 
+#: ``JAXCAL_CACHE_DIR`` values that switch the persistent compilation cache off.
+CACHE_OFF = ("", "0", "off", "none")
+
+
+def default_cache_directory() -> str:
+    """Where the ``jaxcal`` command keeps its compiled programs unless ``JAXCAL_CACHE_DIR``
+    says otherwise: ``$XDG_CACHE_HOME/jaxcal/xla`` (``~/.cache/jaxcal/xla``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "jaxcal", "xla")
+
+
 def _configure_process() -> None:
-    """The process-wide settings of a ``jaxcal`` run (see :func:`jaxcal.configure`); the
-    persistent compilation cache in ``JAXCAL_CACHE_DIR`` when that is set."""
+    """The process-wide settings of a ``jaxcal`` run (see :func:`jaxcal.configure`) and JAX's
+    persistent compilation cache: in ``JAXCAL_CACHE_DIR`` when that is set (off for one of
+    :data:`CACHE_OFF`), in :func:`default_cache_directory` otherwise, so that a second run
+    loads its programs instead of compiling them (most of a first run's time). The directory
+    grows by what new programs a run compiles (``jaxcal reproduce``: about 20 MB) and is
+    never pruned: delete it at will."""
     import jaxcal
 
-    jaxcal.configure(compilation_cache=os.environ.get("JAXCAL_CACHE_DIR") or None)
+    jaxcal.configure()
+    chosen = os.environ.get("JAXCAL_CACHE_DIR")
+    if chosen is not None and chosen.strip().lower() in CACHE_OFF:
+        return
+    directory = chosen if chosen is not None else default_cache_directory()
+    try:
+        jaxcal.enable_compilation_cache(directory)
+    except OSError as error:
+        # A cache that cannot be made costs compile time, not the run.
+        print(f"warning: no compilation cache ({directory}: {error.strerror or error}); "
+              "set JAXCAL_CACHE_DIR to a writable directory, or to 'off'", file=sys.stderr)
 
 
 _NOT_INSTALLED = object()

@@ -51,6 +51,7 @@ from .._rotation import (
     direction_from_tilts,
     rotation_from_angles,
 )
+from .._small_linalg import small_dot, small_matmul
 
 _XYZ = ("x", "y", "z")
 _TILTS = ("about_x", "about_y")
@@ -123,7 +124,7 @@ class SolarTrackerParameters(AbstractParameters):
 def _rotate_about_line(point, direction, angle, rotation, position):
     """Apply the rotation by ``angle`` about the line (``point``, ``direction``) to a frame."""
     turn = axis_angle_rotation(direction, angle)
-    return turn @ rotation, point + turn @ (position - point)
+    return small_matmul(turn, rotation), point + small_matmul(turn, position - point)
 
 
 class SolarTracker(AbstractManipulator):
@@ -203,24 +204,24 @@ class SolarTracker(AbstractManipulator):
         pus_rail = direction_from_tilts(params.pus_rail_tilt)
         prs_slider = params.prs_base_point + (actuators[0] + params.prs_actuator_offset) * prs_rail
         pus_slider = params.pus_base_point + (actuators[1] + params.pus_actuator_offset) * pus_rail
-        prs_link = position + rotation @ params.prs_platform_joint - prs_slider
-        pus_link = position + rotation @ params.pus_platform_joint - pus_slider
+        prs_link = position + small_matmul(rotation, params.prs_platform_joint) - prs_slider
+        pus_link = position + small_matmul(rotation, params.pus_platform_joint) - pus_slider
         return prs_link, pus_link, prs_rail, pus_rail
 
     def constraint(self, configuration, actuators, params: SolarTrackerParameters):
         prs_link, pus_link, _, _ = self._links(configuration, actuators, params)
         return jnp.stack(
             [
-                jnp.linalg.norm(prs_link) - params.prs_link_length,
-                prs_link @ direction_from_azimuth_elevation(params.prs_revolute_axis),
-                jnp.linalg.norm(pus_link) - params.pus_link_length,
+                jnp.sqrt(small_dot(prs_link, prs_link)) - params.prs_link_length,
+                small_dot(prs_link, direction_from_azimuth_elevation(params.prs_revolute_axis)),
+                jnp.sqrt(small_dot(pus_link, pus_link)) - params.pus_link_length,
             ]
         )
 
     def in_working_mode(self, configuration, actuators, params):
         """Both links rise from their sliders, and every joint angle is below 90 deg."""
         prs_link, pus_link, prs_rail, pus_rail = self._links(configuration, actuators, params)
-        rising = (prs_link @ prs_rail > 0.0) & (pus_link @ pus_rail > 0.0)
+        rising = (small_dot(prs_link, prs_rail) > 0.0) & (small_dot(pus_link, pus_rail) > 0.0)
         return rising & jnp.all(jnp.abs(configuration) < jnp.pi / 2)
 
     def platform_pose(self, configuration, params):

@@ -114,7 +114,8 @@ def run_case(manipulator, dof: int, settings, progress=None, key=None, spectra: 
         f"{stages} (each also on the holdout poses), one vmapped identification"
     )
     comparison = compare_methods(
-        problem, true, targets, ridge_grid_size=settings.ridge_grid_size, max_iterations=settings.max_iterations
+        problem, true, targets, ridge_grid_size=settings.ridge_grid_size, chunk_size=settings.chunk_size,
+        max_iterations=settings.max_iterations,
     )
     results = {"ls": MethodResult("ls", None, comparison.least_squares, comparison.least_squares_errors)}
     for method in ("re", "tsvd"):

@@ -94,15 +94,17 @@ def _pick(tree, index):
 
 
 def compare_methods(
-    problem: CalibrationProblem, true_params, targets, grids=None, ridge_grid_size: int = 64, **options
+    problem: CalibrationProblem, true_params, targets, grids=None, ridge_grid_size: int = 64, chunk_size=None,
+    **options,
 ) -> MethodComparison:
     """LS, and RE and TSVD over their grids with every rule's choice, against the true output
     errors of ``true_params`` over ``targets`` (N, n_task); see the module docstring.
 
     ``grids``: ``{"re": mus, "tsvd": ks}``; by default :func:`jaxcal.default_grid` for the
     problem the methods solve (the second stage's, where ``problem`` has one), with
-    ``ridge_grid_size`` values of mu. Compiles two programs
-    besides the stages: one batched identification and one batched evaluation.
+    ``ridge_grid_size`` values of mu; ``chunk_size`` as in :func:`jaxcal.identify_batch`.
+    Compiles two programs besides the stages: one batched identification and one batched
+    evaluation.
     """
     staged = second_stage(problem, **options)
     problem = staged.problem
@@ -116,11 +118,13 @@ def compare_methods(
     solvers = [LeastSquares(), TruncatedSVD(problem.numerical_rank())]
     solvers += [make_solver(m, g) for m, g in grids.items()] * 2
     problems = concatenate_problems([repeat_problem(problem, n_whole), repeat_problem(held_out, sum(sizes))])
-    batch = identify_batch(problems, stack_solvers(solvers), **options)
+    # On the host from here: the grid is read entry by entry, and each slice of a device array
+    # would compile a program of its own.
+    batch = jax.device_get(identify_batch(problems, stack_solvers(solvers), chunk_size=chunk_size, **options))
 
     manipulator = problem.manipulator
     nominal = manipulator.nominal_parameters()
-    evaluated = jax.tree_util.tree_map(lambda n, p: jnp.concatenate([n[None], p[:n_whole]]), nominal, batch.params)
+    evaluated = jax.tree_util.tree_map(lambda n, p: np.concatenate([n[None], p[:n_whole]]), nominal, batch.params)
     statistics = jax.device_get(output_error_statistics(manipulator, evaluated, true_params, targets))
     pilot = _pick(batch, 1)
     held_errors = np.asarray(validation_errors(problem, jnp.asarray(validation), _pick(batch, slice(n_whole, None))))

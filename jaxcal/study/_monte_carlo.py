@@ -84,17 +84,23 @@ def _gcv_values(grids, problems, pilots):
     return eqx.filter_vmap(one)(problems, pilots)
 
 
-def _identify_stage(iterations, problems, solvers):
-    return identify_batch(problems, solvers, max_iterations=iterations)
+def _identify_stage(iterations, chunk_size, problems, solvers):
+    return identify_batch(problems, solvers, max_iterations=iterations, chunk_size=chunk_size)
 
 
 def _statistics_stage(manipulator, targets, params, true):
     return output_error_statistics(manipulator, params, true, targets, true_batched=True)
 
 
+@eqx.filter_jit
 def _tile(tree, count: int):
-    dynamic, static = eqx.partition(tree, eqx.is_array)
-    return eqx.combine(jax.tree_util.tree_map(lambda a: jnp.concatenate([a] * count), dynamic), static)
+    return jax.tree_util.tree_map(lambda a: jnp.concatenate([a] * count), tree)
+
+
+@eqx.filter_jit
+def _after_nominal(nominal, params, count: int):
+    """``count`` copies of the nominal parameters, then ``params`` (along the leading axis)."""
+    return jax.tree_util.tree_map(lambda n, p: jnp.concatenate([jnp.broadcast_to(n, (count, *n.shape)), p]), nominal, params)
 
 
 class MonteCarloSamples(eqx.Module):
@@ -137,16 +143,15 @@ def monte_carlo(manipulator, dof: int, settings, keys, targets, methods=tuple(ME
     )
     n_identified = len(second or identified)
     pilot_solvers = stack_solvers([TruncatedSVD(problems.numerical_rank())])
-    pilot = _on_devices(_identify_stage, (settings.max_iterations,), (problems, pilot_solvers))
+    pilot = _on_devices(_identify_stage, (settings.max_iterations, settings.chunk_size), (problems, pilot_solvers))
     grids = {m: default_grid(m, n_identified, settings.ridge_grid_size) for m in methods if m != "ls"}
     values = _on_devices(_gcv_values, (grids,), (problems, pilot)) if grids else {}
     # Every method's identification of every trial in one batch (method-major).
     solvers = stack_solvers(
         [stack_solvers([LeastSquares()] * count) if m == "ls" else make_solver(m, values[m]) for m in methods]
     )
-    result = _on_devices(_identify_stage, (settings.max_iterations,), (_tile(problems, len(methods)), solvers))
-    nominal = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), manipulator.nominal_parameters())
-    params = jax.tree_util.tree_map(lambda n, p: jnp.concatenate([n, p]), nominal, result.params)
+    result = _on_devices(_identify_stage, (settings.max_iterations, settings.chunk_size), (_tile(problems, len(methods)), solvers))
+    params = _after_nominal(manipulator.nominal_parameters(), result.params, int(count))
     statistics = jax.device_get(
         _on_devices(_statistics_stage, (manipulator, targets), (params, _tile(true, len(methods) + 1)))
     )

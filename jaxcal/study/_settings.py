@@ -28,6 +28,9 @@ class StudySettings:
     - `range_trials`: of those, how many have their whole grids of mu and k swept (for the
       acceptable ranges of the parameters).
     - `max_iterations`: per identification.
+    - `chunk_size`: identifications per compiled call (see :func:`jaxcal.identify_batch`): the
+      grids and the Monte Carlo of a case then run one compiled program, not one per batch
+      size. The default fits the Monte Carlo's 24 trials without padding.
     """
 
     models: tuple = STUDY_MODELS
@@ -42,6 +45,7 @@ class StudySettings:
     trials: int = 24
     range_trials: int = 4
     max_iterations: int = 20
+    chunk_size: int = 24
 
     @classmethod
     def quick(cls, trials: int = 8, models: tuple = STUDY_MODELS) -> "StudySettings":
