@@ -142,31 +142,39 @@ def stack_problems(problems) -> CalibrationProblem:
     return eqx.combine(stacked, static[0])
 
 
+def map_arrays(fn, tree, *others):
+    """``fn`` applied to the array leaves of ``tree`` (and the matching leaves of ``others``,
+    trees of the same structure); every other leaf as in ``tree``."""
+    dynamic, static = eqx.partition(tree, eqx.is_array)
+    rest = [eqx.filter(other, eqx.is_array) for other in others]
+    return eqx.combine(jax.tree_util.tree_map(fn, dynamic, *rest), static)
+
+
 # The batch helpers are compiled as one program each: run op by op, every array of a problem
 # (a few dozen) compiled a broadcast or a concatenation of its own shape.
 @eqx.filter_jit
 def _repeat(tree, count: int):
-    return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), tree)
+    return map_arrays(lambda a: jnp.broadcast_to(a, (count, *a.shape)), tree)
 
 
 @eqx.filter_jit
 def _concatenate(trees):
-    return jax.tree_util.tree_map(lambda *leaves: jnp.concatenate(leaves), *trees)
+    return map_arrays(lambda *leaves: jnp.concatenate(leaves), *trees)
 
 
 @eqx.filter_jit
 def _pad_with_last(tree, count: int):
-    return jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], count, axis=0)]), tree)
+    return map_arrays(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], count, axis=0)]), tree)
 
 
 @eqx.filter_jit
 def _chunk(tree, start, size: int):
-    return jax.tree_util.tree_map(lambda a: jax.lax.dynamic_slice_in_dim(a, start, size), tree)
+    return map_arrays(lambda a: jax.lax.dynamic_slice_in_dim(a, start, size), tree)
 
 
 @eqx.filter_jit
 def _first(tree, size: int):
-    return jax.tree_util.tree_map(lambda a: a[:size], tree)
+    return map_arrays(lambda a: a[:size], tree)
 
 
 def repeat_problem(problem: CalibrationProblem, count: int) -> CalibrationProblem:

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import SingleDeviceSharding
 
-from .._batch import identify_batch, problem_batch
+from .._batch import identify_batch, map_arrays, problem_batch
 from .._evaluation import OutputErrorStatistics, output_error_statistics
 from .._identifiability import resolve_identified, resolve_second_stage
 from .._identification import status_names
@@ -94,13 +94,13 @@ def _statistics_stage(manipulator, targets, params, true):
 
 @eqx.filter_jit
 def _tile(tree, count: int):
-    return jax.tree_util.tree_map(lambda a: jnp.concatenate([a] * count), tree)
+    return map_arrays(lambda a: jnp.concatenate([a] * count), tree)
 
 
 @eqx.filter_jit
 def _after_nominal(nominal, params, count: int):
     """``count`` copies of the nominal parameters, then ``params`` (along the leading axis)."""
-    return jax.tree_util.tree_map(lambda n, p: jnp.concatenate([jnp.broadcast_to(n, (count, *n.shape)), p]), nominal, params)
+    return map_arrays(lambda n, p: jnp.concatenate([jnp.broadcast_to(n, (count, *n.shape)), p]), nominal, params)
 
 
 class MonteCarloSamples(eqx.Module):
