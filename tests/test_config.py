@@ -93,7 +93,7 @@ def _jaxcal_fk(env):
     return done
 
 
-def test_the_command_keeps_its_programs_in_the_user_cache_unless_told_otherwise(tmp_path):
+def test_the_command_keeps_its_programs_in_the_user_cache_by_default(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "JAXCAL_CACHE_DIR"}
     env["XDG_CACHE_HOME"] = str(tmp_path / "xdg")
     _jaxcal_fk(env)
@@ -101,14 +101,32 @@ def test_the_command_keeps_its_programs_in_the_user_cache_unless_told_otherwise(
     assert default.is_dir() and any(default.iterdir())  # programs written there
     assert default.stat().st_mode & 0o077 == 0  # private: JAX loads what it finds as code
 
-    chosen = tmp_path / "chosen"
-    _jaxcal_fk(dict(env, JAXCAL_CACHE_DIR=str(chosen)))
-    assert any(chosen.iterdir())
 
-    env["XDG_CACHE_HOME"] = str(tmp_path / "other")
-    for off in ("off", ""):
-        _jaxcal_fk(dict(env, JAXCAL_CACHE_DIR=off))
-    assert not (tmp_path / "other").exists()
+def test_the_cache_directory_the_command_chooses(monkeypatch, tmp_path, capsys):
+    # What the command asks for, in this process, with the cache itself left alone.
+    import jaxcal.cli
+
+    chosen = []
+    monkeypatch.setattr(jaxcal, "enable_compilation_cache", chosen.append)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.delenv("JAXCAL_CACHE_DIR", raising=False)
+    jaxcal.cli._configure_process()
+    assert chosen == [str(tmp_path / "jaxcal" / "xla")]
+    monkeypatch.setenv("JAXCAL_CACHE_DIR", str(tmp_path / "mine"))
+    jaxcal.cli._configure_process()
+    assert chosen[-1] == str(tmp_path / "mine")
+    for off in ("off", "", " OFF ", "0", "none"):
+        monkeypatch.setenv("JAXCAL_CACHE_DIR", off)
+        jaxcal.cli._configure_process()
+    assert len(chosen) == 2
+
+    def unusable(directory):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(jaxcal, "enable_compilation_cache", unusable)
+    monkeypatch.setenv("JAXCAL_CACHE_DIR", str(tmp_path / "locked"))
+    jaxcal.cli._configure_process()  # a warning, not a failure
+    assert "warning: no compilation cache" in capsys.readouterr().err
 
 
 def test_a_cache_directory_that_cannot_be_made_is_a_warning_not_a_failure(tmp_path):
