@@ -87,10 +87,10 @@ def _check_data(manipulator, measurement, data):
 #: Forward kinematics warm-started from the previous iterate's configurations converges in a
 #: few Newton steps (from the nominal configurations to a machine with the default errors, or
 #: ten times them: 2-3 steps on the 3-PRS, 3-4 on the tracker, 200 poses); one that has not
-#: converged in 20 has lost its
-#: assembly (a step of the identification that went too far) and is reported as failed. Left
-#: at the cold start's 60, such a pose held a whole vmapped batch of identifications for 60
-#: Newton steps at every update (a grid of 200 on the tracker: 12.7 -> 7.2 s, issue 15).
+#: converged in 20 has lost its assembly (a step of the identification that went too far) and
+#: is reported as failed. Left at the cold start's 60, each lane of a vmapped batch that failed
+#: so held the whole batch for 60 Newton steps (a grid of 200 on the tracker: 12.7 -> 7.2 s,
+#: issue 15).
 WARM_START_NEWTON = NewtonOptions(max_iterations=20)
 
 
