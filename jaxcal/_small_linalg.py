@@ -35,9 +35,11 @@ def small_matmul(a, b):
         b = b[:, None]
     if a.shape[-1] != b.shape[-2]:
         raise ValueError(f"small_matmul: shapes {a.shape} and {b.shape} do not match")
-    out = a[..., :, 0, None] * b[..., 0, None, :]
+    # Slices that keep their axis: one primitive each, where an index and a new axis are three
+    # (the tracker's Jacobian traced 7966 -> 6796 equations, 1.93 -> 1.58 s).
+    out = a[..., :, 0:1] * b[..., 0:1, :]
     for j in range(1, a.shape[-1]):
-        out = out + a[..., :, j, None] * b[..., j, None, :]
+        out = out + a[..., :, j : j + 1] * b[..., j : j + 1, :]
     if vector_b:
         out = out[..., 0]
     if vector_a:
