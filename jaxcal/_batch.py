@@ -178,10 +178,11 @@ def _first(tree, size: int):
 
 
 def repeat_problem(problem: CalibrationProblem, count: int) -> CalibrationProblem:
-    """``problem`` repeated ``count`` times as a batch."""
+    """``problem`` repeated ``count`` times as a batch (any pytree of arrays, as well)."""
     return _repeat(problem, int(count))
 
 
 def concatenate_problems(batches) -> CalibrationProblem:
-    """Batches of problems joined along their leading axis."""
+    """Batches of problems joined along their leading axis (any pytrees of arrays of the same
+    structure, as well)."""
     return _concatenate(tuple(batches))

@@ -39,23 +39,12 @@ def executed_notebook_outputs(notebook, tmp_path):
 
     # The kernel (a process of its own, whose notebook calls jaxcal.configure() alone) shares
     # the test run's compilation cache through JAX's own settings, read from its environment.
-    cache_environment = {
-        "JAX_COMPILATION_CACHE_DIR": TEST_CACHE,
-        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
-    }
-    saved = {name: os.environ.get(name) for name in cache_environment}
-    os.environ.update(cache_environment)
-    try:
-        client = NotebookClient(notebook, timeout=600, kernel_name="python3",
-                                resources={"metadata": {"path": str(tmp_path)}})
-        client.execute()
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
+    with pytest.MonkeyPatch.context() as environment:
+        environment.setenv("JAX_COMPILATION_CACHE_DIR", TEST_CACHE)
+        environment.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+        environment.setenv("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+        NotebookClient(notebook, timeout=600, kernel_name="python3",
+                       resources={"metadata": {"path": str(tmp_path)}}).execute()
     code = [cell for cell in notebook.cells if cell.cell_type == "code"]
     assert all(cell.get("execution_count") for cell in code)  # every cell ran
     outputs = [o for cell in code for o in cell.get("outputs", [])]

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import SingleDeviceSharding
 
-from .._batch import identify_batch, map_arrays, problem_batch
+from .._batch import concatenate_problems, identify_batch, problem_batch, repeat_problem
 from .._evaluation import OutputErrorStatistics, output_error_statistics
 from .._identifiability import resolve_identified, resolve_second_stage
 from .._identification import status_names
@@ -92,17 +92,6 @@ def _statistics_stage(manipulator, targets, params, true):
     return output_error_statistics(manipulator, params, true, targets, true_batched=True)
 
 
-@eqx.filter_jit
-def _tile(tree, count: int):
-    return map_arrays(lambda a: jnp.concatenate([a] * count), tree)
-
-
-@eqx.filter_jit
-def _after_nominal(nominal, params, count: int):
-    """``count`` copies of the nominal parameters, then ``params`` (along the leading axis)."""
-    return map_arrays(lambda n, p: jnp.concatenate([jnp.broadcast_to(n, (count, *n.shape)), p]), nominal, params)
-
-
 class MonteCarloSamples(eqx.Module):
     """Per-trial results of :func:`monte_carlo` (leading axis T on every array).
 
@@ -150,10 +139,10 @@ def monte_carlo(manipulator, dof: int, settings, keys, targets, methods=tuple(ME
     solvers = stack_solvers(
         [stack_solvers([LeastSquares()] * count) if m == "ls" else make_solver(m, values[m]) for m in methods]
     )
-    result = _on_devices(_identify_stage, (settings.max_iterations, settings.chunk_size), (_tile(problems, len(methods)), solvers))
-    params = _after_nominal(manipulator.nominal_parameters(), result.params, int(count))
+    result = _on_devices(_identify_stage, (settings.max_iterations, settings.chunk_size), (concatenate_problems([problems] * len(methods)), solvers))
+    params = concatenate_problems([repeat_problem(manipulator.nominal_parameters(), count), result.params])
     statistics = jax.device_get(
-        _on_devices(_statistics_stage, (manipulator, targets), (params, _tile(true, len(methods) + 1)))
+        _on_devices(_statistics_stage, (manipulator, targets), (params, concatenate_problems([true] * (len(methods) + 1))))
     )
 
     def block(tree, i):
