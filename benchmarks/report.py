@@ -86,7 +86,7 @@ def _w1_w3_targets(workloads: dict) -> list:
 
 def _floor_note(w3, profile) -> str:
     sweep, floor, iterations = w3["jaxcal"]["median_s"], w3["floor"]["median_s"], w3["iterations"]
-    jac, svd = profile["pass_jacobian_s"], profile["batched_svd"]["median_s"]
+    jac, svd = profile["pass_jacobian_s"], profile.get("pass_step_s", profile["batched_svd"]["median_s"])
     start = "warm-started" if "batched_jacobian_warm" in profile else "from the home pose"
     cold = profile["batched_jacobian"]["median_s"]
     per_svd = floor / w3["floor"]["svd_count"]
@@ -101,9 +101,10 @@ def _floor_note(w3, profile) -> str:
         f"{profile['pass_s']:.3g} s, each the identification Jacobian of all {w3['grid']} grid "
         f"points x {w3['n_poses']} poses ({start}: {jac:.3g} s, {100 * jac / (jac + svd):.0f} % "
         f"of a pass; {cold:.3g} s with Newton from the home pose) "
-        f"and their {w3['grid']} SVDs ({svd:.3g} s; {1e3 * svd / w3['grid']:.3g} ms each, against "
-        f"{1e3 * per_svd:.3g} ms in NumPy and {1e3 * profile['single_svd_jax']['median_s']:.3g} ms "
-        f"for one SVD called alone in JAX). The floor counts the SVDs only; {iterations} passes "
+        f"and their {w3['grid']} linear steps' factorisations ({svd:.3g} s; "
+        f"{1e3 * svd / w3['grid']:.3g} ms each, against {1e3 * per_svd:.3g} ms for a NumPy SVD and "
+        f"{1e3 * profile['single_svd_jax']['median_s']:.3g} ms for one SVD called alone in JAX). "
+        f"The floor counts the SVDs only; {iterations} passes "
         f"of jaxcal's Jacobians alone are {iterations * jac / floor:.3g}x the floor: to come "
         f"within {W3_FLOOR_TARGET:g}x of it, {needed} (or be recomputed less often than every "
         f"iteration)."
@@ -286,19 +287,15 @@ def _w1_to_w4_rows(w: dict) -> list:
         f"{w3['max_parameter_difference']:.2g} (all mu)",
         star="*" if w3["baseline"]["extrapolated"] else ""))
     floor = w3["floor"]
-    rows.append(
-        (
-            "W3 SVD floor",
-            f"{floor['svd_count']} NumPy SVDs {floor['shape'][0]}x{floor['shape'][1]}",
-            "-",
-            "-",
-            _s(floor["median_s"]),
-            f"jaxcal {w3['over_floor']:.3g}x floor",
-            "-",
-            _mib(floor["peak_memory_bytes"]),
-            "",
-        )
-    )
+    floor_rows = [("W3 SVD floor", f"{floor['svd_count']} NumPy SVDs {floor['shape'][0]}x{floor['shape'][1]}",
+                   floor, w3["over_floor"], "")]
+    if "qr_floor" in w3:
+        qr, n = w3["qr_floor"], w3["qr_floor"]["shape"][1] - 1
+        floor_rows.append(("W3 QR floor", f"{qr['count']} NumPy QRs {qr['shape'][0]}x{qr['shape'][1]} (mode r) + SVDs {n}x{n}",
+                           qr, w3["over_qr_floor"], "the linear step's LAPACK work as jaxcal does it"))
+    for workload, case, timing, ratio, check in floor_rows:
+        rows.append((workload, case, "-", "-", _s(timing["median_s"]), f"jaxcal {ratio:.3g}x floor", "-",
+                     _mib(timing["peak_memory_bytes"]), check))
     scaling = [("W4 vs N", f"Jacobian N={p['n_poses']}", p, "", "") for p in w["W4"]["poses"]]
     scaling += [("W4 vs grid", f"sweep G={p['grid']}", p, "+", f"floor {_s(p['floor_s'])} s") for p in w["W4"]["grid"]]
     for workload, case, point, mark, check in scaling:

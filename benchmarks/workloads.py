@@ -42,6 +42,7 @@ import numpy as np
 import scipy
 
 import jaxcal
+from jaxcal import _solvers as solvers_module
 
 # float64, and one XLA pool thread as jaxcal.configure() sets it (jaxlib 0.10.2's batched
 # LAPACK kernels deadlock on a larger pool); the OpenBLAS threads are --blas-threads'.
@@ -429,6 +430,27 @@ def svd_floor(settings: Settings, grid_size: int, matrix) -> dict:
     return timing
 
 
+def qr_floor(settings: Settings, grid_size: int, matrix) -> dict:
+    """``grid_size * iterations`` times what jaxcal's linear step now asks of LAPACK for
+    ``matrix`` (m, n), in NumPy: a QR of ``[J | r]`` without Q (``mode="r"``) and the SVD of its
+    (n, n) triangle. It gives the same singular values, ``V`` and ``U^T r`` as the SVD of
+    ``J`` (which runs the same QR first and then forms ``U``); kept beside :func:`svd_floor`,
+    which stays the target's floor."""
+    count = grid_size * settings.iterations
+    augmented = np.concatenate([matrix, np.ones((matrix.shape[0], 1))], axis=1)
+    n = matrix.shape[1]
+
+    def factorisations():
+        for _ in range(count):
+            triangle = np.linalg.qr(augmented, mode="r")
+            np.linalg.svd(triangle[:n, :n])
+
+    timing = _numbers(_time(factorisations, settings, "numpy"))
+    timing["count"] = count
+    timing["shape"] = list(augmented.shape)
+    return timing
+
+
 def _takes_warm_start() -> bool:
     """Whether this jaxcal's identification Jacobian takes Newton warm starts (newer ones do,
     and their identification warm-starts each iteration at the previous iterate's poses)."""
@@ -469,12 +491,21 @@ def _profile_sweep(settings, robot, measurement, data, base, matrix, grid_size) 
     svds = jax.jit(jax.vmap(lambda a: jnp.linalg.svd(a, full_matrices=False)))
     stacked = jnp.broadcast_to(jnp.asarray(matrix), (grid_size,) + matrix.shape)
     profile["batched_svd"] = _numbers(_time(lambda: svds(stacked), settings, "jax"))
+    projection = getattr(solvers_module, "_singular_projection", None)
+    if projection is not None:
+        residuals = jnp.ones(stacked.shape[:2])
+        projections = jax.jit(jax.vmap(projection))
+        profile["batched_projection"] = _numbers(
+            _time(lambda: projections(stacked, residuals), settings, "jax")
+        )
     one = jnp.asarray(matrix)
     profile["single_svd_jax"] = _numbers(
         _time(lambda: jnp.linalg.svd(one, full_matrices=False), settings, "jax")
     )
     profile["pass_jacobian_s"] = jacobian
-    profile["pass_s"] = jacobian + profile["batched_svd"]["median_s"]
+    step = profile.get("batched_projection", profile["batched_svd"])["median_s"]
+    profile["pass_step_s"] = step
+    profile["pass_s"] = jacobian + step
     profile["grid_size"] = grid_size
     return profile
 
@@ -536,6 +567,7 @@ def sweep_workload(settings: Settings) -> dict:
     jacobian, _, _ = baseline.weighted_problem(flat0, q, measured, model, base)
     matrix = jacobian / np.linalg.norm(jacobian, axis=0)
     floor = svd_floor(settings, settings.grid, matrix)
+    floor_qr = qr_floor(settings, settings.grid, matrix)
     workload = {
         "description": (
             f"ridge sweep, {settings.grid} mu in [1e-14, 1e2] x {settings.iterations} iterations, "
@@ -550,6 +582,8 @@ def sweep_workload(settings: Settings) -> dict:
         "floor": floor,
         "speedup": theirs["median_s"] / ours["median_s"],
         "over_floor": ours["median_s"] / floor["median_s"],
+        "qr_floor": floor_qr,
+        "over_qr_floor": ours["median_s"] / floor_qr["median_s"],
         "max_parameter_difference": max(d["max_parameter_difference"] for d in deviations),
         # At the smallest mu the 5-DOF problem is nearly rank deficient (LS fails there, as
         # the reference study found) and rounding decides the weakest direction on both sides.

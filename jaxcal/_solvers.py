@@ -66,13 +66,31 @@ class LinearStep(eqx.Module):
     right_singular_vectors: jax.Array
 
 
+def _singular_projection(jacobian, residual):
+    """``(s, U^T r, V^T)`` of the thin SVD ``J = U diag(s) V^T`` of ``jacobian`` (m, n).
+
+    Where ``m > n``, from a QR factorisation of ``[J | r]`` (Householder, Q never formed: its
+    last column gives ``Q^T r``) and the SVD of the small triangle ``R = U_R diag(s) V^T``, so
+    that ``U = Q U_R`` and ``U^T r = U_R^T Q^T r``. LAPACK's SVD of a tall matrix takes the same
+    QR first, and then forms ``U``, which the step never needs: 64 of the W3 shape (1000 x 33)
+    in 22 ms against 60 ms (issue 15).
+    """
+    m, n = jacobian.shape[-2:]
+    if m <= n:
+        u, s, vt = jnp.linalg.svd(jacobian, full_matrices=False)
+        return s, u.T @ residual, vt
+    householder, _ = jnp.linalg.qr(jnp.concatenate([jacobian, residual[:, None]], axis=1), mode="raw")
+    triangle = jnp.triu(householder.T[:n, :])  # (n, n + 1): R, then Q^T r
+    u, s, vt = jnp.linalg.svd(triangle[:, :n])
+    return s, u.T @ triangle[:, n], vt
+
+
 def _filtered_step(jacobian, residual, deviation, filter_factors_of) -> LinearStep:
     if deviation is None:
         deviation = jnp.zeros(jacobian.shape[-1], jacobian.dtype)
-    u, s, vt = jnp.linalg.svd(jacobian, full_matrices=False)
+    s, beta, vt = _singular_projection(jacobian, residual)
     f = filter_factors_of(s)
     gain = jnp.where(s > 0, f / jnp.where(s > 0, s, 1.0), 0.0)
-    beta = u.T @ residual
     projected_deviation = vt @ deviation
     step = vt.T @ (gain * beta - (1.0 - f) * projected_deviation)
     condition = jnp.where(s[-1] > 0, s[0] / s[-1], jnp.inf)

@@ -284,6 +284,10 @@ def test_quick_run_writes_results_table_and_plot(tmp_path, capsys):
     assert w3["jaxcal"]["all_ran_all_iterations"]
     assert w3["floor"]["svd_count"] == QUICK.grid * QUICK.iterations
     assert w3["floor"]["shape"] == [QUICK.poses * 5, w3["n_base"]]
+    assert w3["qr_floor"]["count"] == QUICK.grid * QUICK.iterations
+    assert w3["qr_floor"]["shape"] == [QUICK.poses * 5, w3["n_base"] + 1]
+    assert w3["over_qr_floor"] == pytest.approx(w3["jaxcal"]["median_s"] / w3["qr_floor"]["median_s"])
+    assert "W3 QR floor" in printed
     assert (
         len(results["workloads"]["W4"]["poses"]) >= 2
         and len(results["workloads"]["W4"]["grid"]) >= 2

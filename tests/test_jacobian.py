@@ -112,3 +112,43 @@ def test_a_warm_started_jacobian_equals_the_cold_one(name):
     assert bool(cold.converged.all()) and bool(warm.converged.all())
     np.testing.assert_allclose(warm.configuration, cold.configuration, rtol=0, atol=1e-12)
     np.testing.assert_allclose(warm.jacobian, cold.jacobian, rtol=0, atol=1e-10 * float(jnp.max(jnp.abs(cold.jacobian))))
+
+
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_the_adjoint_jacobian_equals_jacfwd_through_forward_kinematics(name):
+    # The implicit-function form (one adjoint solve per pose) against jax.jacfwd pushed through
+    # the implicitly differentiated Newton solve, tangent by tangent: the same derivative.
+    manipulator = jaxcal.get_model(name)
+    params = perturbed_parameters(manipulator.nominal_parameters(), jax.random.PRNGKey(31))
+    measurement = jaxcal.Measurement(dof=5, tool_point=manipulator.measurement_point)
+    q = _poses(manipulator, params, 4, 32)
+    flat, unflatten = jaxcal.flatten_parameters(params)
+
+    def measured(f, qk):
+        return measurement.measure(jaxcal.forward_kinematics(manipulator, unflatten(f), qk).pose)
+
+    through_newton = jax.vmap(lambda qk: jax.jacfwd(measured)(flat, qk))(q)
+    result = jaxcal.identification_jacobian(manipulator, params, q, measurement)
+    scale = float(jnp.max(jnp.abs(through_newton)))
+    np.testing.assert_allclose(result.jacobian, through_newton, rtol=0, atol=1e-12 * scale)
+
+
+def test_a_column_subset_is_those_columns_of_the_whole_jacobian():
+    manipulator = jaxcal.ThreePRS()
+    params = perturbed_parameters(manipulator.nominal_parameters(), jax.random.PRNGKey(33))
+    measurement = jaxcal.Measurement(dof=6, tool_point=manipulator.measurement_point)
+    q = _poses(manipulator, params, 3, 34)
+    whole = jaxcal.identification_jacobian(manipulator, params, q, measurement)
+    columns = (35, 0, 7, 20)  # any order: the result follows it
+    subset = jaxcal.identification_jacobian(manipulator, params, q, measurement, columns)
+    np.testing.assert_allclose(subset.jacobian, whole.jacobian[:, :, list(columns)], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(subset.prediction, whole.prediction)
+
+
+@pytest.mark.parametrize("columns, what", [((36,), r"\[0, 36\)"), ((-1,), r"\[0, 36\)"), ((3, 3), "distinct"), ((), "non-empty"), ((1.5,), "flat indices")])
+def test_bad_columns_are_refused_by_name(columns, what):
+    manipulator = jaxcal.ThreePRS()
+    params = manipulator.nominal_parameters()
+    q = _poses(manipulator, params, 2, 35)
+    with pytest.raises(jaxcal.JaxcalInputError, match="columns must be.*" + what):
+        jaxcal.identification_jacobian(manipulator, params, q, jaxcal.Measurement(), columns)

@@ -107,3 +107,25 @@ def test_a_stack_without_least_squares_skips_the_normal_equations(problem):
     jaxpr_ls = str(jax.make_jaxpr(lambda s: s.solve(jacobian, residual))(jax.tree_util.tree_map(lambda a: a[0], with_ls)))
     # The normal equations are an LU solve; the SVD path has none.
     assert "lu" not in jaxpr and "lu" in jaxpr_ls
+
+
+@pytest.mark.parametrize("shape, duplicate", [((40, 6), True), ((6, 6), False), ((4, 6), False)])
+def test_the_step_matches_numpy_svd_for_rank_deficient_square_and_wide_matrices(shape, duplicate):
+    # Tall matrices go through a QR of [J | r] and the SVD of its triangle; square and wide
+    # ones through the SVD itself. Either way the singular values, the projected residual and
+    # the step are NumPy's.
+    rng = np.random.default_rng(sum(shape))
+    jacobian = rng.standard_normal(shape)
+    if duplicate:
+        jacobian[:, 5] = jacobian[:, 4]  # an exactly unseen direction: s_6 at rounding level
+    residual = rng.standard_normal(shape[0])
+    x = np.linspace(-1.0, 1.0, shape[1])
+    k = min(shape) - 1
+    step = jaxcal.TruncatedSVD(k).solve(jnp.asarray(jacobian), jnp.asarray(residual), jnp.asarray(x))
+    u, s, vt = np.linalg.svd(jacobian, full_matrices=False)
+    np.testing.assert_allclose(step.singular_values, s, rtol=0, atol=1e-13 * s[0])
+    np.testing.assert_allclose(np.abs(step.projected_residual[:k]), np.abs(u.T @ residual)[:k], rtol=1e-10)
+    beta, deviation = u.T @ residual, vt @ x
+    f = np.r_[np.ones(k), np.zeros(s.size - k)]
+    expected = vt.T @ (f / s * beta - (1.0 - f) * deviation)
+    np.testing.assert_allclose(step.step, expected, rtol=1e-10, atol=1e-12)
