@@ -18,6 +18,7 @@ Jacobian with respect to the poses and the design.
 
 import equinox as eqx
 import jax
+import jax.extend as jex
 import jax.numpy as jnp
 import numpy as np
 
@@ -54,26 +55,47 @@ class IdentificationJacobian(eqx.Module):
         return scaled.reshape(-1, scaled.shape[-1])
 
 
-def _parameters_at(flat, unflatten, columns):
-    """``at(selected) -> params``: the parameters with the flat entries ``columns`` (static
-    indices; all when None) set to ``selected``.
-
-    Written as a gather from ``[flat, selected]`` with a static index: under ``jacfwd`` a
-    scatter (``flat.at[columns].set``) costs every tangent a scatter of its own (the 3-PRS's
-    Jacobian at N = 200: 0.89 against 0.72 ms)."""
-    n = flat.shape[0]
+def _check_columns(columns, n_params: int) -> np.ndarray:
+    """The static flat indices ``columns`` as a NumPy array (all when None), or a clear error."""
     if columns is None:
-        return unflatten
+        return np.arange(n_params)
     if isinstance(columns, jax.core.Tracer):
         raise JaxcalInputError("columns must be static flat indices (a tuple of ints), not a traced array")
     index = np.asarray(columns)
     if index.ndim != 1 or index.size == 0 or not np.issubdtype(index.dtype, np.integer):
         raise JaxcalInputError(f"columns must be a non-empty tuple of flat indices, got {columns!r}")
-    if np.any((index < 0) | (index >= n)) or np.unique(index).size != index.size:
-        raise JaxcalInputError(f"columns must be distinct flat indices in [0, {n}), got {tuple(index.tolist())}")
-    source = np.arange(n)
-    source[index] = n + np.arange(index.size)
-    return lambda selected: unflatten(jnp.concatenate([flat, selected])[source])
+    if np.any((index < 0) | (index >= n_params)) or np.unique(index).size != index.size:
+        raise JaxcalInputError(f"columns must be distinct flat indices in [0, {n_params}), got {tuple(index.tolist())}")
+    return index
+
+
+def _with_entries(base, positions: np.ndarray):
+    """``chosen -> base`` with ``base[positions] = chosen`` (static ``positions``).
+
+    Written as a gather from ``[base, chosen]`` with a static index: under ``jacfwd`` a
+    scatter (``base.at[positions].set``) costs every tangent a scatter of its own (the
+    3-PRS's Jacobian at N = 200: 0.89 against 0.72 ms)."""
+    source = np.arange(base.shape[0])
+    source[positions] = base.shape[0] + np.arange(positions.size)
+    return lambda chosen: jnp.concatenate([base, chosen])[source]
+
+
+def _flat_entries_used(fn, x, params) -> np.ndarray:
+    """(n_params,) bool: which entries of the flat parameter vector ``fn(x, params)`` can
+    depend on, from the data flow of its jaxpr (by whole fields: an entry counts as used when
+    any entry of its field is). Structural, not numerical, so it holds at every point and
+    for traced manipulators too; conservative (an operation's outputs count as depending on
+    all of its inputs)."""
+    leaves, treedef = jax.tree_util.tree_flatten(params)
+    shapes = [jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a)) for a in (x, *leaves)]
+    jaxpr = jax.make_jaxpr(lambda x, *leaves: fn(x, jax.tree_util.tree_unflatten(treedef, leaves)))(*shapes).jaxpr
+    needed = {v for v in jaxpr.outvars if isinstance(v, jex.core.Var)}
+    for eqn in reversed(jaxpr.eqns):
+        if any(v in needed for v in eqn.outvars):
+            needed.update(v for v in eqn.invars if isinstance(v, jex.core.Var))
+    return np.concatenate(
+        [np.full(int(np.prod(jnp.shape(leaf))), v in needed) for v, leaf in zip(jaxpr.invars[1:], leaves)]
+    )
 
 
 def _check_actuator_batch(manipulator, actuators):
@@ -125,18 +147,29 @@ def identification_jacobian(
     """
     actuators = _check_actuator_batch(manipulator, actuators)
     flat, unflatten = flatten_parameters(params)
-    at = _parameters_at(flat, unflatten, columns)
-    index = np.arange(flat.shape[0]) if columns is None else np.asarray(columns)
+    index = _check_columns(columns, flat.shape[0])
+    at = unflatten if columns is None else (lambda chosen: unflatten(_with_entries(flat, index)(chosen)))
 
     if initial_configurations is None:
         initial_configurations = jnp.broadcast_to(
             manipulator.home_configuration(), (actuators.shape[0], manipulator.n_configuration)
         )
 
+    # The measured components depend on the parameters only through the platform pose: on
+    # none of the 3-PRS's, on 21 of the tracker's 43 (the platform frame's, not the legs').
+    # Only those columns of m_p get tangents (the tracker's Jacobian at N = 200: 2.8 -> 2.5 ms);
+    # ``spread`` puts each in its place, and the zero column appended to them everywhere else.
+    pose_columns = np.flatnonzero(
+        _flat_entries_used(manipulator.platform_pose, manipulator.home_configuration(), params)[index]
+    )
+    spread = np.full(index.size, pose_columns.size)
+    spread[pose_columns] = np.arange(pose_columns.size)
+
     def one(q, start):
         fk = forward_kinematics(manipulator, params, q, start, newton)
         configuration = fk.configuration
         selected = flat[index]
+        in_pose_columns = _with_entries(selected, pose_columns)
 
         def loops(x, chosen):
             return manipulator.constraint(x, q, at(chosen))
@@ -146,7 +179,11 @@ def identification_jacobian(
 
         loops_x = jax.jacfwd(loops, argnums=0)(configuration, selected)
         loops_p = jax.jacfwd(loops, argnums=1)(configuration, selected)
-        measured_x, measured_p = jax.jacfwd(measured, argnums=(0, 1))(configuration, selected)
+        measured_x, measured_pose_p = jax.jacfwd(
+            lambda x, chosen: measured(x, in_pose_columns(chosen)), argnums=(0, 1)
+        )(configuration, selected[pose_columns])
+        zero = jnp.zeros((measured_x.shape[0], 1), measured_x.dtype)
+        measured_p = jnp.concatenate([measured_pose_p, zero], axis=1)[:, spread]
         adjoint = jnp.linalg.solve(loops_x.T, measured_x.T)  # (n_configuration, dof)
         jac = measured_p - small_matmul(adjoint.T, loops_p)
         return jac, measured(configuration, selected), fk.converged, configuration

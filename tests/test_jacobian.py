@@ -152,3 +152,22 @@ def test_bad_columns_are_refused_by_name(columns, what):
     q = _poses(manipulator, params, 2, 35)
     with pytest.raises(jaxcal.JaxcalInputError, match="columns must be.*" + what):
         jaxcal.identification_jacobian(manipulator, params, q, jaxcal.Measurement(), columns)
+
+
+def test_the_pose_depends_on_the_parameters_it_reads_and_on_no_others():
+    # The Jacobian gives tangents of the measurement only to the parameters the platform pose
+    # can depend on, found from the data flow: the tracker's pose is its platform frame's
+    # (column, first and second axes, home position and orientation), not the legs'; the
+    # 3-PRS's pose is its configuration; the constraints read every parameter.
+    from jaxcal._jacobian import _flat_entries_used
+
+    tracker = jaxcal.get_model("ru-pus-prs")
+    params = tracker.nominal_parameters()
+    used = _flat_entries_used(tracker.platform_pose, tracker.home_configuration(), params)
+    frame_fields = ("column_axis", "first_axis", "second_axis", "platform_home")
+    expected = [name.split(".")[0].split("[")[0].startswith(frame_fields) for name in jaxcal.parameter_names(params)]
+    assert used.tolist() == expected and sum(expected) == 21
+    q = jnp.zeros(tracker.n_actuators)
+    assert _flat_entries_used(lambda x, p: tracker.constraint(x, q, p), tracker.home_configuration(), params).all()
+    prs = jaxcal.ThreePRS()
+    assert not _flat_entries_used(prs.platform_pose, prs.home_configuration(), prs.nominal_parameters()).any()
