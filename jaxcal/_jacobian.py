@@ -10,10 +10,11 @@ of the loops (``phi_x``: n x n, ``phi_p``: n x n_params) and of the measured com
     dm/dp = m_p - m_x phi_x^-1 phi_p = m_p - W^T phi_p,    phi_x^T W = m_x^T,
 
 which solves for the dof columns of the adjoint ``W`` (n x dof) instead of pushing n_params
-tangents through the solve. The same derivative as ``jax.jacfwd`` through
-:func:`jaxcal.forward_kinematics`, to rounding; at N = 200 poses on the 3-PRS about 1.6x
-cheaper (issue 15). Every piece is differentiable, so the design studies differentiate the
-Jacobian with respect to the poses and the design.
+tangents through the solve, and gives ``m_p`` tangents only for the parameters the platform
+pose can depend on (:func:`_flat_entries_used`). The same derivative as ``jax.jacfwd``
+through :func:`jaxcal.forward_kinematics`, to rounding; on the 3-PRS about 2x cheaper at
+N = 200 and 1000 poses, on the tracker 1.3x (issue 15). Every piece is differentiable, so the
+design studies differentiate the Jacobian with respect to the poses and the design.
 """
 
 import equinox as eqx
