@@ -126,3 +126,28 @@ def test_notebook_runs(tmp_path, monkeypatch):
     assert any(o.output_type == "stream" and "max position error" in o.get("text", "") for o in outputs)
     images = [o for o in outputs if o.output_type == "display_data" and "image/png" in o.get("data", {})]
     assert len(images) >= 2
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("chunk_size", 0, "chunk_size must be an integer >= 1"),
+        ("trials", -1, "trials must be an integer >= 0"),
+        ("n_poses", 2.5, "n_poses must be an integer >= 1"),
+        ("max_iterations", True, "max_iterations must be an integer >= 1"),
+        ("position_std", 0.0, r"position_std must be a finite number > 0 \(SI units\)"),
+        ("angle_error", float("nan"), "angle_error must be a finite number >= 0"),
+        ("models", (), "models must be a non-empty tuple of model names"),
+        ("evaluation_points", (("3prs", 1),), r"evaluation_points must be a tuple of \(model name, points per axis >= 2\)"),
+        ("seed", "2016", "seed must be an integer"),
+    ],
+)
+def test_study_settings_refuse_a_bad_field_by_name(field, value, message):
+    from jaxcal import JaxcalInputError
+    from jaxcal.study import StudySettings
+
+    with pytest.raises(JaxcalInputError, match="StudySettings." + message):
+        StudySettings(**{field: value})
+    # Integers of NumPy's kinds are integers; the quick settings and zero trials are valid.
+    StudySettings(n_poses=np.int64(30), trials=0)
+    StudySettings.quick(trials=0)

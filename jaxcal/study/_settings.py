@@ -2,7 +2,9 @@
 
 import dataclasses
 import math
+import numbers
 
+from .._errors import JaxcalInputError
 from .._simulation import ANGLE_ERROR, LENGTH_ERROR
 
 #: The reference study's two manipulators.
@@ -31,6 +33,9 @@ class StudySettings:
     - `chunk_size`: identifications per compiled call (see :func:`jaxcal.identify_batch`): the
       grids and the Monte Carlo of a case then run one compiled program, not one per batch
       size. The default fits the Monte Carlo's 24 trials without padding.
+
+    A bad field is refused when the settings are made (:class:`jaxcal.JaxcalInputError`
+    naming it), not in the middle of a run.
     """
 
     models: tuple = STUDY_MODELS
@@ -46,6 +51,41 @@ class StudySettings:
     range_trials: int = 4
     max_iterations: int = 20
     chunk_size: int = 24
+
+    def __post_init__(self):
+        """Refuse a bad field by name here, not in the middle of a run."""
+
+        def integer(name, lowest):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lowest:
+                raise JaxcalInputError(f"StudySettings.{name} must be an integer >= {lowest}, got {value!r}")
+
+        def number(name, positive):
+            value = getattr(self, name)
+            ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+            if not ok or value < 0 or (positive and value == 0):
+                bound = "> 0" if positive else ">= 0"
+                raise JaxcalInputError(f"StudySettings.{name} must be a finite number {bound} (SI units), got {value!r}")
+
+        if not isinstance(self.models, tuple) or not self.models or not all(isinstance(m, str) for m in self.models):
+            raise JaxcalInputError(f"StudySettings.models must be a non-empty tuple of model names, got {self.models!r}")
+        pairs = self.evaluation_points
+        if not isinstance(pairs, tuple) or not all(
+            isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str)
+            and isinstance(p[1], numbers.Integral) and not isinstance(p[1], bool) and p[1] >= 2
+            for p in pairs
+        ):
+            raise JaxcalInputError(
+                f"StudySettings.evaluation_points must be a tuple of (model name, points per axis >= 2) pairs, got {pairs!r}"
+            )
+        for name, lowest in (("n_poses", 1), ("ridge_grid_size", 1), ("trials", 0), ("range_trials", 0),
+                             ("max_iterations", 1), ("chunk_size", 1)):
+            integer(name, lowest)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, numbers.Integral):
+            raise JaxcalInputError(f"StudySettings.seed must be an integer, got {self.seed!r}")
+        for name, positive in (("length_error", False), ("angle_error", False), ("position_std", True),
+                               ("orientation_std", True)):
+            number(name, positive)
 
     @classmethod
     def quick(cls, trials: int = 8, models: tuple = STUDY_MODELS) -> "StudySettings":
