@@ -10,7 +10,9 @@ made the identification Jacobian about 2x faster at N = 200 and N = 1000 poses (
 
 A Newton step solved the same way (Gaussian elimination unrolled over the 6 x 6 system) gained
 another 1.1x at N = 200 for 24-41 % more compilation time, and as a ``fori_loop`` it was slower
-than LAPACK: the Newton step keeps ``jnp.linalg.solve``.
+than LAPACK: the Newton step keeps ``jnp.linalg.solve``. So does the identification Jacobian's
+adjoint solve (6 x 6, 5-6 right-hand sides per pose): unrolled, inside the vmap or with the
+batch axis last, it took 0.30 ms at N = 200 against LAPACK's 0.14 ms.
 """
 
 
