@@ -21,6 +21,13 @@ def _central_difference(fn, x, h):
     return jnp.stack(columns, axis=-1)
 
 
+def _richardson_difference(fn, x, h):
+    """Central differences at h and h / 2 extrapolated (error O(h^4), not O(h^2)): near a
+    steep part of the workspace (d alpha / d q of 11.7 rad/m on the tracker, seed 363), plain
+    central differences at h = 1e-6 are off by 1.2e-8 from truncation alone."""
+    return (4.0 * _central_difference(fn, x, h / 2) - _central_difference(fn, x, h)) / 3.0
+
+
 def _setup(name, seed=0):
     manipulator = jaxcal.get_model(name)
     params = perturbed_parameters(manipulator.nominal_parameters(), jax.random.PRNGKey(seed))
@@ -41,7 +48,7 @@ def test_pose_derivative_in_actuators_matches_finite_differences(name, seed):
     forward = jax.jacfwd(pose)(q)
     reverse = jax.jacrev(pose)(q)
     np.testing.assert_allclose(forward, reverse, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(forward, _central_difference(pose, q, 1e-6), rtol=0, atol=1e-8)
+    np.testing.assert_allclose(forward, _richardson_difference(pose, q, 1e-5), rtol=0, atol=1e-8)
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
