@@ -164,3 +164,19 @@ def test_predicted_error_gradient_with_respect_to_the_geometry(setup, dimension)
         return design.predicted_error(changed, tasks).mean_position
 
     _directional_check(error, jnp.asarray(value), jnp.asarray(1.0), 1e-5 * value, 1e-5)
+
+
+def test_design_studies_run_on_a_model_measured_in_an_instrument_frame():
+    # A model wrapped in MeasurementFrames (the instrument's frame and the target point
+    # identified with the geometry) goes through the same design studies: the identified set
+    # holds frame parameters, the indices are finite and positive, and the optimised plan is
+    # no worse than the best of its random starts.
+    framed = jaxcal.MeasurementFrames(jaxcal.ThreePRS(), instrument=True)
+    problem = design.design_problem(framed, dof=6, points_per_axis=2)
+    gauge = set(framed.gauge_parameters)
+    assert any(i in gauge for i in problem.identified), "no frame parameter is identified"
+    tasks = jaxcal.sample_tasks(framed, jax.random.PRNGKey(4), 24)
+    indices = design.plan_indices(problem, tasks)
+    assert np.isfinite(float(indices.o1)) and float(indices.o1) > 0
+    result = design.optimise_plan(problem, 24, "o1", steps=10, starts=2, key=jax.random.PRNGKey(5))
+    assert float(result.value) >= float(jnp.max(result.start_values)) - 1e-15
