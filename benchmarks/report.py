@@ -86,23 +86,23 @@ def _w1_w3_targets(workloads: dict) -> list:
 
 def _floor_note(w3, profile) -> str:
     sweep, floor, iterations = w3["jaxcal"]["median_s"], w3["floor"]["median_s"], w3["iterations"]
-    jac, svd = profile["pass_jacobian_s"], profile.get("pass_step_s", profile["batched_svd"]["median_s"])
+    jac, step = profile["pass_jacobian_s"], profile.get("pass_step_s", profile["batched_svd"]["median_s"])
     start = "warm-started" if "batched_jacobian_warm" in profile else "from the home pose"
     cold = profile["batched_jacobian"]["median_s"]
     per_svd = floor / w3["floor"]["svd_count"]
-    room = W3_FLOOR_TARGET * floor - iterations * svd
+    room = W3_FLOOR_TARGET * floor - iterations * step
     needed = (
         f"the Jacobian would have to get {iterations * jac / room:.2g}x cheaper"
         if room > 0
-        else "jaxcal's batched SVDs alone would have to get faster"
+        else "jaxcal's batched linear steps alone would have to get faster"
     )
     return (
         f"W3 floor: the sweep takes {sweep:.3g} s = {profile['equivalent_passes']:.3g} passes of "
         f"{profile['pass_s']:.3g} s, each the identification Jacobian of all {w3['grid']} grid "
-        f"points x {w3['n_poses']} poses ({start}: {jac:.3g} s, {100 * jac / (jac + svd):.0f} % "
+        f"points x {w3['n_poses']} poses ({start}: {jac:.3g} s, {100 * jac / (jac + step):.0f} % "
         f"of a pass; {cold:.3g} s with Newton from the home pose) "
-        f"and their {w3['grid']} linear steps' factorisations ({svd:.3g} s; "
-        f"{1e3 * svd / w3['grid']:.3g} ms each, against {1e3 * per_svd:.3g} ms for a NumPy SVD and "
+        f"and their {w3['grid']} linear steps' factorisations ({step:.3g} s; "
+        f"{1e3 * step / w3['grid']:.3g} ms each, against {1e3 * per_svd:.3g} ms for a NumPy SVD and "
         f"{1e3 * profile['single_svd_jax']['median_s']:.3g} ms for one SVD called alone in JAX). "
         f"The floor counts the SVDs only; {iterations} passes "
         f"of jaxcal's Jacobians alone are {iterations * jac / floor:.3g}x the floor: to come "

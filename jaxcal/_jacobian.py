@@ -149,7 +149,14 @@ def identification_jacobian(
     actuators = _check_actuator_batch(manipulator, actuators)
     flat, unflatten = flatten_parameters(params)
     index = _check_columns(columns, flat.shape[0])
-    at = unflatten if columns is None else (lambda chosen: unflatten(_with_entries(flat, index)(chosen)))
+    selected = flat[index]
+    if columns is None:
+        at = unflatten
+    else:
+        with_columns = _with_entries(flat, index)
+
+        def at(chosen):
+            return unflatten(with_columns(chosen))
 
     if initial_configurations is None:
         initial_configurations = jnp.broadcast_to(
@@ -165,12 +172,11 @@ def identification_jacobian(
     )
     spread = np.full(index.size, pose_columns.size)
     spread[pose_columns] = np.arange(pose_columns.size)
+    in_pose_columns = _with_entries(selected, pose_columns)
 
     def one(q, start):
         fk = forward_kinematics(manipulator, params, q, start, newton)
         configuration = fk.configuration
-        selected = flat[index]
-        in_pose_columns = _with_entries(selected, pose_columns)
 
         def loops(x, chosen):
             return manipulator.constraint(x, q, at(chosen))
@@ -187,7 +193,7 @@ def identification_jacobian(
         measured_p = jnp.concatenate([measured_pose_p, zero], axis=1)[:, spread]
         adjoint = jnp.linalg.solve(loops_x.T, measured_x.T)  # (n_configuration, dof)
         jac = measured_p - small_matmul(adjoint.T, loops_p)
-        return jac, measured(configuration, selected), fk.converged, configuration
+        return jac, measurement.measure(fk.pose), fk.converged, configuration
 
     jac, prediction, converged, configuration = jax.vmap(one)(actuators, initial_configurations)
     return IdentificationJacobian(jac, prediction, converged, jax.lax.stop_gradient(configuration))
