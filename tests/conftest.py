@@ -57,13 +57,42 @@ def perturbed_parameters(params, key):
     return jaxcal.perturb_parameters(params, key)
 
 
+#: The slowest test modules (tens of seconds to minutes each, warm), started first: xdist hands
+#: out whole modules (``--dist loadfile``), in collection order, and the study's module,
+#: collected near the end, left one worker running it alone for minutes at the end of the run.
+SLOW_MODULES = ("test_study.py", "test_design_notebook.py", "test_campaign_frames.py", "test_design_structure.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    """The :data:`SLOW_MODULES` first, in that order; every other test as collected."""
+    rank = {name: i for i, name in enumerate(SLOW_MODULES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(SLOW_MODULES)))
+
+
+def _memory_maps():
+    """``(in use, limit)`` of this process's memory mappings, or None where the system does not
+    say (no ``/proc``)."""
+    try:
+        with open("/proc/self/maps") as maps:
+            used = sum(1 for _ in maps)
+        with open("/proc/sys/vm/max_map_count") as limit:
+            return used, int(limit.read())
+    except (OSError, ValueError):
+        return None
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _release_compiled_programs():
-    """Drop JAX's compiled programs after each test module. A test process compiles hundreds of
-    programs; kept alive together they exhausted the process's memory mappings, and XLA's
-    compiler aborted ("LLVM compilation error: Cannot allocate memory")."""
+    """Drop JAX's compiled programs after a test module once they hold half of the process's
+    memory mappings. A test process compiles hundreds of programs (about 50 mappings each);
+    kept alive together they exhausted the mappings, and XLA's compiler aborted ("LLVM
+    compilation error: Cannot allocate memory"). Dropped after every module instead, the
+    programs the modules share (the tracker's identification, say) were traced and loaded
+    again by each of them. Where the count is unknown, they are dropped after every module."""
     yield
-    jax.clear_caches()
+    maps = _memory_maps()
+    if maps is None or maps[0] > maps[1] // 2:
+        jax.clear_caches()
 
 
 @pytest.fixture(params=MODEL_NAMES)
