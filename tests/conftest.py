@@ -87,9 +87,9 @@ def _release_compiled_programs():
     process's memory mappings (the other three quarters leave room for about a thousand more
     programs in the next module). A test process compiles hundreds of programs (about 50
     mappings each); kept alive together they exhausted the mappings, and XLA's compiler
-    aborted ("LLVM compilation error: Cannot allocate memory"). Dropped after every module
-    instead, the programs the modules share (the tracker's identification, say) were traced
-    and loaded again by each of them. Where the count is unknown, after every module."""
+    aborted ("LLVM compilation error: Cannot allocate memory"). Dropped after every module, as
+    they were before, the programs the modules share (the tracker's identification, say) were
+    traced and loaded again by each of them. Where the count is unknown, after every module."""
     yield
     maps = _memory_maps()
     if maps is None or maps[0] > maps[1] // 4:
