@@ -316,3 +316,39 @@ def test_quick_design_workload(tmp_path, capsys):
     assert [t["target"].split()[0] for t in results["targets"]] == ["W5", "W5"]
     assert not (tmp_path / "scaling.png").exists()  # W4's plot
     assert "| W5 gradient |" in (tmp_path / "RESULTS.md").read_text()
+
+
+def test_compile_accounting_counts_programs_by_function_and_repeats(tmp_path, monkeypatch):
+    # The recorder reads this JAX's compile messages: each program once, under its function's
+    # name, and the same function at the same shapes in a second process counts as built again.
+    import logging
+
+    from benchmarks import compile_accounting
+
+    def record(worker, sizes):
+        recorder = compile_accounting._Recorder()
+        logger = logging.getLogger("jax")
+        logger.addHandler(recorder)
+        monkeypatch.setattr(compile_accounting, "_recorder", recorder)
+        previous, logger.propagate, level = logger.propagate, False, logger.level
+        logger.setLevel(logging.WARNING)
+        try:
+            with jax.log_compiles(True):
+                for size in sizes:  # a fresh function object: JAX's in-memory cache misses
+                    def accounted_function(x):
+                        return jnp.sin(x) * 2.0
+                    jax.jit(accounted_function)(jnp.ones(size)).block_until_ready()
+        finally:
+            logger.removeHandler(recorder)
+            logger.propagate = previous
+            logger.setLevel(level)
+        monkeypatch.setenv("JAXCAL_COMPILE_ACCOUNTING", str(tmp_path))
+        monkeypatch.setenv("PYTEST_XDIST_WORKER", worker)
+        compile_accounting.pytest_sessionfinish(None)
+
+    record("first", [3, 4])
+    record("second", [3])
+    summary = compile_accounting.summarize(str(tmp_path))
+    row = next(line for line in summary.splitlines() if line.startswith("jit(accounted_function)"))
+    assert row.split()[1:3] == ["3", "1"]  # three programs, one of them (size 3) again
+    assert "2 process(es)" in summary
