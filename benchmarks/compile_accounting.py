@@ -102,19 +102,33 @@ def pytest_sessionfinish(session):
     os.replace(path + ".tmp", path)
 
 
+def _read(path):
+    """``(stage totals, programs)`` of one process's file, or ``ValueError`` naming it."""
+    try:
+        with open(path) as handle:
+            record = json.load(handle)
+        stage_totals = {str(k): float(v) for k, v in record["stage_totals_s"].items()}
+        programs = [(str(f), int(c), {str(k): float(v) for k, v in t.items()}) for f, c, t in record["programs"]]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
+        raise ValueError(f"{path} is not a file this plugin wrote ({type(error).__name__}: {error})") from None
+    return stage_totals, programs
+
+
 def summarize(directory, top: int = 20) -> str:
-    """The summary of the JSON files a run left in ``directory`` (see the module docstring)."""
+    """The summary of the JSON files a run left in ``directory`` (see the module docstring);
+    ``ValueError`` naming the problem where there are none or one is not such a file."""
+    if not os.path.isdir(directory):
+        raise ValueError(f"{directory} is not a directory")
     files = sorted(f for f in os.listdir(directory) if f.endswith(".json"))
     if not files:
-        raise SystemExit(f"compile_accounting: no .json files in {directory}")
+        raise ValueError(f"no .json files in {directory}")
     stages, seen, built_in = collections.Counter(), set(), {}
     cost, built, repeated, repeated_cost = (collections.Counter() for _ in range(4))
     for name in files:
-        with open(os.path.join(directory, name)) as handle:
-            record = json.load(handle)
-        stages.update(record["stage_totals_s"])
-        built_in[name] = len(record["programs"])
-        for function, signature, times in record["programs"]:
+        stage_totals, programs = _read(os.path.join(directory, name))
+        stages.update(stage_totals)
+        built_in[name] = len(programs)
+        for function, signature, times in programs:
             seconds = sum(times.values())
             cost[function] += seconds
             built[function] += 1
@@ -134,7 +148,17 @@ def summarize(directory, top: int = 20) -> str:
     return "\n".join(lines)
 
 
+def main(argv) -> int:
+    if len(argv) != 1:
+        print("usage: python -m benchmarks.compile_accounting DIRECTORY", file=sys.stderr)
+        return 2
+    try:
+        print(summarize(argv[0]))
+    except ValueError as error:
+        print(f"compile_accounting: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
-        raise SystemExit("usage: python -m benchmarks.compile_accounting DIRECTORY")
-    print(summarize(sys.argv[1]))
+    sys.exit(main(sys.argv[1:]))

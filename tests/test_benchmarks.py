@@ -352,3 +352,16 @@ def test_compile_accounting_counts_programs_by_function_and_repeats(tmp_path, mo
     row = next(line for line in summary.splitlines() if line.startswith("jit(accounted_function)"))
     assert row.split()[1:3] == ["3", "1"]  # three programs, one of them (size 3) again
     assert "2 process(es)" in summary
+
+
+def test_compile_accounting_refuses_what_it_cannot_read(tmp_path, capsys):
+    from benchmarks import compile_accounting
+
+    assert compile_accounting.main([str(tmp_path / "missing")]) == 2
+    assert "missing is not a directory" in capsys.readouterr().err
+    assert compile_accounting.main([str(tmp_path)]) == 2
+    assert "no .json files" in capsys.readouterr().err
+    (tmp_path / "gw0.json").write_text('{"programs": []}')
+    assert compile_accounting.main([str(tmp_path)]) == 2
+    assert "gw0.json is not a file this plugin wrote (KeyError" in capsys.readouterr().err
+    assert compile_accounting.main([]) == 2
