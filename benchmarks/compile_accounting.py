@@ -37,7 +37,7 @@ _STAGE_EVENTS = {
     "/jax/core/compile/backend_compile_duration": "compiling or loading",
 }
 _MESSAGE = re.compile(
-    r"Finished (?P<stage>tracing|jaxpr to MLIR module conversion|XLA compilation of) (?P<name>\S+).* in "
+    r"Finished (?P<stage>tracing|jaxpr to MLIR module conversion|XLA compilation of) \S+.* in "
     r"(?P<seconds>[0-9.e-]+) sec"
 )
 _STAGE_OF_MESSAGE = {"tracing": "tracing", "jaxpr to MLIR module conversion": "lowering",
@@ -74,32 +74,52 @@ class _Recorder(logging.Handler):
             self.programs[-1][2][stage] = seconds
 
 
+def _attach(recorder):
+    """Send JAX's compile messages to ``recorder`` alone (not to the test output); returns the
+    function that undoes it."""
+    import jax
+
+    logger = logging.getLogger("jax")
+    before = (logger.propagate, logger.level, jax.config.jax_log_compiles)
+    jax.config.update("jax_log_compiles", True)
+    logger.addHandler(recorder)
+    logger.setLevel(logging.WARNING)
+    logger.propagate = False
+
+    def detach():
+        logger.removeHandler(recorder)
+        logger.propagate, level, log_compiles = before
+        logger.setLevel(level)
+        jax.config.update("jax_log_compiles", log_compiles)
+
+    return detach
+
+
+def _write(recorder, directory, worker):
+    """Write ``recorder``'s record to ``directory/worker.json`` (atomically)."""
+    os.makedirs(directory, exist_ok=True)
+    record = {"stage_totals_s": dict(recorder.stage_totals), "programs": recorder.programs}
+    path = os.path.join(directory, f"{worker}.json")
+    with open(path + ".tmp", "w") as handle:
+        json.dump(record, handle)
+    os.replace(path + ".tmp", path)
+
+
 _recorder = None
 
 
 def pytest_configure(config):
     global _recorder
-    import jax
     from jax import monitoring
 
     _recorder = _Recorder()
     monitoring.register_event_duration_secs_listener(_recorder.duration)
-    jax.config.update("jax_log_compiles", True)
-    logger = logging.getLogger("jax")
-    logger.addHandler(_recorder)
-    logger.setLevel(logging.WARNING)
-    logger.propagate = False  # the messages are for the recorder, not the test output
+    _attach(_recorder)
 
 
 def pytest_sessionfinish(session):
-    directory = os.environ.get("JAXCAL_COMPILE_ACCOUNTING", "compile-accounting")
-    os.makedirs(directory, exist_ok=True)
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
-    record = {"stage_totals_s": dict(_recorder.stage_totals), "programs": _recorder.programs}
-    path = os.path.join(directory, f"{worker}.json")
-    with open(path + ".tmp", "w") as handle:
-        json.dump(record, handle)
-    os.replace(path + ".tmp", path)
+    _write(_recorder, os.environ.get("JAXCAL_COMPILE_ACCOUNTING", "compile-accounting"),
+           os.environ.get("PYTEST_XDIST_WORKER", "main"))
 
 
 def _read(path):

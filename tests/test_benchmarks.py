@@ -318,33 +318,22 @@ def test_quick_design_workload(tmp_path, capsys):
     assert "| W5 gradient |" in (tmp_path / "RESULTS.md").read_text()
 
 
-def test_compile_accounting_counts_programs_by_function_and_repeats(tmp_path, monkeypatch):
+def test_compile_accounting_counts_programs_by_function_and_repeats(tmp_path):
     # The recorder reads this JAX's compile messages: each program once, under its function's
     # name, and the same function at the same shapes in a second process counts as built again.
-    import logging
-
     from benchmarks import compile_accounting
 
     def record(worker, sizes):
         recorder = compile_accounting._Recorder()
-        logger = logging.getLogger("jax")
-        logger.addHandler(recorder)
-        monkeypatch.setattr(compile_accounting, "_recorder", recorder)
-        previous, logger.propagate, level = logger.propagate, False, logger.level
-        logger.setLevel(logging.WARNING)
+        detach = compile_accounting._attach(recorder)
         try:
-            with jax.log_compiles(True):
-                for size in sizes:  # a fresh function object: JAX's in-memory cache misses
-                    def accounted_function(x):
-                        return jnp.sin(x) * 2.0
-                    jax.jit(accounted_function)(jnp.ones(size)).block_until_ready()
+            for size in sizes:  # a fresh function object: JAX's in-memory cache misses
+                def accounted_function(x):
+                    return jnp.sin(x) * 2.0
+                jax.jit(accounted_function)(jnp.ones(size)).block_until_ready()
         finally:
-            logger.removeHandler(recorder)
-            logger.propagate = previous
-            logger.setLevel(level)
-        monkeypatch.setenv("JAXCAL_COMPILE_ACCOUNTING", str(tmp_path))
-        monkeypatch.setenv("PYTEST_XDIST_WORKER", worker)
-        compile_accounting.pytest_sessionfinish(None)
+            detach()
+        compile_accounting._write(recorder, str(tmp_path), worker)
 
     record("first", [3, 4])
     record("second", [3])
