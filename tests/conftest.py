@@ -22,6 +22,21 @@ os.environ["JAXCAL_CACHE_DIR"] = TEST_CACHE
 
 MODEL_NAMES = ("3prs", "ru-pus-prs")
 
+_approx = pytest.approx
+
+
+def _approx_of_host_values(expected, *args, **kwargs):
+    """``pytest.approx`` that refuses a JAX array as the expected value, whatever the pytest
+    version: pytest 9.2 reads ``expected.flat``, which JAX arrays do not have, so such a test
+    passes with an older pytest and fails with a newer one. Convert with ``float()`` or
+    ``np.asarray()`` first."""
+    if isinstance(expected, jax.Array):
+        raise TypeError("pytest.approx(expected) got a JAX array: pass float(...) or np.asarray(...)")
+    return _approx(expected, *args, **kwargs)
+
+
+pytest.approx = _approx_of_host_values
+
 
 def run_cli(capsys, *argv):
     """``(exit status, stdout, stderr)`` of ``jaxcal ARGV`` run in this process."""

@@ -333,7 +333,7 @@ def test_uncertainty_reads_the_last_linearisation():
     j = np.asarray(linear.jacobian)
     u, s, vt = np.linalg.svd(j, full_matrices=False)
     f = (np.arange(s.size) < 31).astype(float)
-    sigma2 = float(linear.residual_norm) ** 2 / (problem.n_rows - 31)
+    sigma2 = float(linear.residual_norm) ** 2 / (int(problem.n_rows) - 31)
     scale = np.asarray(problem.column_scale)
     cov = sigma2 * (vt.T * (f / s) ** 2) @ vt / np.outer(scale, scale)
     np.testing.assert_allclose(uncertainty.standard_errors, np.sqrt(np.diag(cov)), rtol=1e-7)
