@@ -20,6 +20,7 @@ import jax.numpy as jnp
 from ._data import CalibrationData
 from ._errors import JaxcalInputError
 from ._identification import IdentificationOptions, IdentificationResult, identification_loop
+from ._manipulator import nominal_parameters_of
 from ._methods import DEFAULT_DIVERGENCE_FACTOR, DEFAULT_MAX_ITERATIONS, DEFAULT_STEP_TOLERANCE
 from ._problem import CalibrationProblem
 from ._solvers import stack_size, stack_solvers
@@ -123,7 +124,7 @@ def problem_batch(
     if isinstance(prior, dict):
         from ._prior import prior_standard_deviations
 
-        prior = prior_standard_deviations(reference or manipulator.nominal_parameters(), parameters=prior)
+        prior = prior_standard_deviations(reference or nominal_parameters_of(manipulator), parameters=prior)
     return _problem_batch(
         manipulator, measurement, data, identified, tuple(second_stage), start, reference, robust, prior
     )

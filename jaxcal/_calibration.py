@@ -96,7 +96,7 @@ def unseen_directions(problem: CalibrationProblem) -> list:
     empty when the first linearisation has full rank."""
     jacobian = np.asarray(problem.initial.jacobian)
     rank = int(problem.numerical_rank())
-    finite = np.all(np.isfinite(jacobian)) and np.isfinite(float(problem.initial.residual_norm))
+    finite = np.all(np.isfinite(jacobian)) and np.all(np.isfinite(np.asarray(problem.initial.residual)))
     if not finite or rank == 0:  # no rank to speak of (overflow): the identification's status says it
         return []
     if rank >= problem.n_identified:

@@ -26,7 +26,7 @@ import numpy as np
 from ._errors import JaxcalInputError
 from ._evaluation import pose_errors
 from ._kinematics import forward_kinematics, inverse_kinematics
-from ._manipulator import AbstractManipulator
+from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._parameters import AbstractParameters
 
 
@@ -114,7 +114,7 @@ def compensation_table(manipulator: AbstractManipulator, params: AbstractParamet
     axes = tuple(jnp.linspace(lo, hi, g) for lo, hi, g in zip(lower, upper, sizes))
     tasks = jnp.stack([m.ravel() for m in jnp.meshgrid(*axes, indexing="ij")], axis=-1)
     ik = inverse_kinematics(manipulator, params, tasks)
-    nominal = inverse_kinematics(manipulator, manipulator.nominal_parameters(), tasks)
+    nominal = inverse_kinematics(manipulator, nominal_parameters_of(manipulator), tasks)
     reachable = ik.converged & ik.within_stroke
     both = reachable & nominal.converged
     return CompensationTable(
@@ -167,7 +167,7 @@ def interpolation_error(
     exact = inverse_kinematics(manipulator, params, midpoints)
     interpolated, ok = interpolate(table, midpoints, values)
     if values == "corrections":
-        nominal = inverse_kinematics(manipulator, manipulator.nominal_parameters(), midpoints)
+        nominal = inverse_kinematics(manipulator, nominal_parameters_of(manipulator), midpoints)
         interpolated, ok = interpolated + nominal.actuators, ok & nominal.converged
     ok = ok & exact.converged & exact.within_stroke
     safe = jnp.where(ok[:, None], interpolated, exact.actuators)

@@ -3,7 +3,10 @@
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from ._arrays import device_array
+from ._errors import JaxcalInputError
 
 class CalibrationData(eqx.Module):
     """Measured poses of a machine, in SI units.
@@ -22,12 +25,12 @@ class CalibrationData(eqx.Module):
     row_weights: jax.Array
 
     def __init__(self, actuators, measured, row_weights=None):
-        self.actuators = jnp.asarray(actuators, dtype=jnp.float64)
-        self.measured = jnp.asarray(measured, dtype=jnp.float64)
+        self.actuators = device_array(actuators, jnp.float64)
+        self.measured = device_array(measured, jnp.float64)
         self.row_weights = (
-            jnp.ones(self.actuators.shape[:-1])
+            device_array(np.ones(self.actuators.shape[:-1]))
             if row_weights is None
-            else jnp.asarray(row_weights, dtype=jnp.float64)
+            else device_array(row_weights, jnp.float64)
         )
 
     @property
@@ -38,6 +41,22 @@ class CalibrationData(eqx.Module):
         """The poses ``index`` (an integer array) as a new :class:`CalibrationData`."""
         return CalibrationData(self.actuators[index], self.measured[index], self.row_weights[index])
 
+    def padded_to(self, n_poses: int) -> "CalibrationData":
+        """The same data with copies of the first pose appended, weighted zero, up to
+        ``n_poses`` poses: the same identification, in the shape of another data set of that
+        many poses (see :func:`pose_bucket`). On the host; no compiled program."""
+        count = self.n_poses
+        if n_poses < count:
+            raise JaxcalInputError(f"cannot pad {count} poses to {n_poses}")
+        extra = n_poses - count
+
+        def pad(array, value=None):
+            array = np.asarray(array)
+            fill = np.repeat(array[:1], extra, axis=0) if value is None else np.full(extra, value)
+            return np.concatenate([array, fill])
+
+        return CalibrationData(pad(self.actuators), pad(self.measured), pad(self.row_weights, 0.0))
+
     def masked(self, keep) -> "CalibrationData":
         """The same poses with those outside the boolean mask ``keep`` (N,) weighted zero."""
         return CalibrationData(self.actuators, self.measured, self.row_weights * jnp.asarray(keep, jnp.float64))
@@ -45,3 +64,16 @@ class CalibrationData(eqx.Module):
     def repeated(self, count: int) -> "CalibrationData":
         """This data set stacked ``count`` times along a new leading axis (for batches)."""
         return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), self)
+
+
+#: The pose counts a measurement file is padded to (:func:`pose_bucket`): each step at most
+#: 1.5 times the last (8, 12, 16, 24, 32, 48, ...), so padding adds at most half the
+#: arithmetic, while every file of a length within one step reuses the same compiled programs.
+def pose_bucket(n_poses: int) -> int:
+    """The smallest of ``8, 12, 16, 24, 32, 48, 64, 96, ...`` (``2^k`` and ``1.5 * 2^k``) that
+    holds ``n_poses``."""
+    bucket = 8
+    while bucket < n_poses:
+        half = bucket // 2
+        bucket = bucket + half if bucket & (bucket - 1) == 0 else bucket + bucket // 3
+    return bucket

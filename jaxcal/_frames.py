@@ -63,7 +63,7 @@ from ._errors import JaxcalInputError
 from ._identifiability import base_parameter_indices, resolve_second_stage
 from ._jacobian import identification_jacobian, predict_measurements
 from ._kinematics import inverse_kinematics, sample_tasks
-from ._manipulator import AbstractManipulator
+from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
 from ._problem import datum_metric, gauge_basis
@@ -135,7 +135,7 @@ class MeasurementFrames(AbstractManipulator):
                 raise JaxcalInputError(f"target must be None or 3 finite numbers (m), got {self.target!r}")
         if not (self.instrument or self.target is not None):
             raise JaxcalInputError("nothing to identify: give instrument=True or a target start")
-        clash = set(FRAME_FIELDS) & set(parameter_names(self.manipulator.nominal_parameters()))
+        clash = set(FRAME_FIELDS) & set(parameter_names(nominal_parameters_of(self.manipulator)))
         if clash:
             raise JaxcalInputError(f"model {self.manipulator.name!r} has a parameter named like a frame field: {sorted(clash)}")
 
@@ -181,7 +181,7 @@ class MeasurementFrames(AbstractManipulator):
     @property
     def n_geometry(self) -> int:
         """Number of the manipulator's own flat parameters (the first of the flat order)."""
-        return len(parameter_names(self.manipulator.nominal_parameters()))
+        return len(parameter_names(nominal_parameters_of(self.manipulator)))
 
     @property
     def gauge_parameters(self) -> tuple:
@@ -197,7 +197,7 @@ class MeasurementFrames(AbstractManipulator):
         transform) and the target at its starting value."""
         zeros = jnp.zeros(3, dtype=jnp.float64)
         return FramedParameters(
-            geometry=self.manipulator.nominal_parameters(),
+            geometry=nominal_parameters_of(self.manipulator),
             instrument_position=zeros if self.instrument else None,
             instrument_angles=zeros if self.instrument else None,
             target_point=None if self.target is None else jnp.asarray(self.target, dtype=jnp.float64),
@@ -232,7 +232,7 @@ class MeasurementFrames(AbstractManipulator):
         """:class:`FramedParameters` of ``geometry`` with the instrument frame at
         ``instrument_pose`` (6,: x, y, z in m, alpha, beta, gamma in rad; zero by default) and
         the target at ``target_point`` (3,, m; the starting value by default)."""
-        nominal = self.nominal_parameters()
+        nominal = nominal_parameters_of(self)
         pose = jnp.zeros(6) if instrument_pose is None else jnp.asarray(instrument_pose, dtype=jnp.float64)
         if pose.shape != (6,):
             raise JaxcalInputError(f"instrument_pose must have 6 entries (x, y, z in m, alpha, beta, gamma in rad), got shape {pose.shape}")
@@ -264,8 +264,8 @@ def _framed_rows(frames: MeasurementFrames, geometry: AbstractParameters, dof: i
     their nominal values), at ``n_poses`` random poses the nominal model commands; NumPy."""
     own = frames.manipulator
     tasks = sample_tasks(own, jax.random.PRNGKey(seed), n_poses)
-    actuators = inverse_kinematics(own, own.nominal_parameters(), tasks).actuators
-    at = eqx.tree_at(lambda p: p.geometry, frames.nominal_parameters(), geometry)
+    actuators = inverse_kinematics(own, nominal_parameters_of(own), tasks).actuators
+    at = eqx.tree_at(lambda p: p.geometry, nominal_parameters_of(frames), geometry)
     measurement = Measurement(dof=dof, tool_point=frames.measurement_point)
     jac = identification_jacobian(frames, at, actuators, measurement)
     if not bool(jnp.all(jac.converged)):
@@ -289,7 +289,7 @@ def gauge_directions(frames: MeasurementFrames, geometry: AbstractParameters = N
     coordinates ``x = scale * p`` of its Jacobian, the (n, n) projector onto the directions the
     geometry cannot show (see ``jaxcal._problem.gauge_basis``)."""
     if geometry is None:
-        geometry = frames.manipulator.nominal_parameters()
+        geometry = nominal_parameters_of(frames.manipulator)
     identified = identified_set(frames, dof)
     rows = _framed_rows(frames, geometry, dof)[:, list(identified)]
     scale = np.linalg.norm(rows, axis=0)
@@ -310,7 +310,7 @@ def initial_alignment(
     measured positions do not span a plane.
     """
     if reference is None:
-        reference = frames.nominal_parameters()
+        reference = nominal_parameters_of(frames)
     if not frames.instrument:
         return reference
     at_base = eqx.tree_at(
@@ -353,7 +353,7 @@ def datum_true_parameters(frames: MeasurementFrames, geometry: AbstractParameter
     base = np.asarray([identified[k] for k in geo])
     outside = np.asarray([j for j in range(frames.n_geometry) if j not in set(base.tolist())], dtype=int)
     flat, unflatten = flatten_parameters(geometry)
-    nominal, _ = flatten_parameters(frames.manipulator.nominal_parameters())
+    nominal, _ = flatten_parameters(nominal_parameters_of(frames.manipulator))
     deviation = np.asarray(flat - nominal)
     equivalent = deviation[base]
     if outside.size:  # their effect, as that of the identified parameters
@@ -394,7 +394,7 @@ def measurement_setup(file, manipulator: AbstractManipulator, position_std=None,
     frame, point, point_std = file.frames(manipulator)
     identify_target = point is None or point_std is not None
     if frame == "base" and not identify_target:
-        return MeasurementSetup(manipulator, measurement, manipulator.nominal_parameters(), None)
+        return MeasurementSetup(manipulator, measurement, nominal_parameters_of(manipulator), None)
     start = manipulator.measurement_point if point is None else point
     frames = MeasurementFrames(manipulator, instrument=frame == "instrument", target=tuple(start) if identify_target else None)
     if identify_target:

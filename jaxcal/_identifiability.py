@@ -32,7 +32,7 @@ import numpy as np
 from ._errors import JaxcalInputError
 from ._jacobian import identification_jacobian
 from ._kinematics import inverse_kinematics, sample_tasks
-from ._manipulator import AbstractManipulator
+from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._measurement import Measurement
 from ._parameters import parameter_indices, parameter_names
 
@@ -235,10 +235,10 @@ def model_identifiability(
     if isinstance(n_poses, bool) or not isinstance(n_poses, (int, np.integer)) or n_poses < 1:
         raise JaxcalInputError(f"the number of poses must be a positive integer, got {n_poses!r}")
     if params is None:
-        params = manipulator.nominal_parameters()
+        params = nominal_parameters_of(manipulator)
     tasks = sample_tasks(manipulator, jax.random.PRNGKey(seed), int(n_poses))
     commanded = manipulator.commanded
-    ik = inverse_kinematics(commanded, params if commanded is manipulator else commanded.nominal_parameters(), tasks)
+    ik = inverse_kinematics(commanded, params if commanded is manipulator else nominal_parameters_of(commanded), tasks)
     if not bool((ik.converged & ik.within_stroke).all()):
         raise JaxcalError(f"inverse kinematics of {manipulator.name} failed at some drawn pose")
     jac = identification_jacobian(manipulator, params, ik.actuators, measurement)
@@ -261,12 +261,12 @@ def _six_dof_jacobian(manipulator: AbstractManipulator, n_poses: int, seed: int,
     nominal or the generic geometry (one compiled Jacobian serves every measurement)."""
     from ._simulation import perturb_parameters
 
-    params = manipulator.nominal_parameters()
+    params = nominal_parameters_of(manipulator)
     if generic:
         params = perturb_parameters(params, jax.random.PRNGKey(GENERIC_SEED))
     tasks = sample_tasks(manipulator, jax.random.PRNGKey(seed), n_poses)
     commanded = manipulator.commanded
-    q = inverse_kinematics(commanded, commanded.nominal_parameters(), tasks).actuators
+    q = inverse_kinematics(commanded, nominal_parameters_of(commanded), tasks).actuators
     six = Measurement(dof=6, tool_point=manipulator.measurement_point)
     return identification_jacobian(manipulator, params, q, six)
 
@@ -279,9 +279,31 @@ def _measured_rows(manipulator, dof, n_poses, seed, generic):
     return np.asarray(rows.reshape(-1, rows.shape[-1]))
 
 
+#: The poses (count, seed) from which the base sets are found by default.
+BASE_SET_POSES, BASE_SET_SEED = 50, 0
+
+
+def shipped_base_set(manipulator: AbstractManipulator, geometry: str, dof: int, n_poses: int, seed: int):
+    """The base set the model ships (:attr:`~jaxcal.AbstractManipulator.base_set_exclusions`)
+    for its ``"nominal"`` or ``"generic"`` geometry under ``dof``-DOF measurement from the
+    default poses, or None where it ships none for this manipulator."""
+    table = type(manipulator).__dict__.get("base_set_exclusions") or {}
+    excluded = table.get(geometry, {}).get(dof)
+    if excluded is None or (n_poses, seed) != (BASE_SET_POSES, BASE_SET_SEED):
+        return None
+    try:
+        is_default = manipulator == type(manipulator)()
+    except Exception:  # a model that has no default instance, or whose fields do not compare
+        return None
+    if not is_default:
+        return None
+    n_params = len(parameter_names(nominal_parameters_of(manipulator)))
+    return tuple(i for i in range(n_params) if i not in set(excluded))
+
+
 @functools.lru_cache(maxsize=32)
 def base_parameter_indices(
-    manipulator: AbstractManipulator, dof: int = 6, n_poses: int = 50, seed: int = 0
+    manipulator: AbstractManipulator, dof: int = 6, n_poses: int = BASE_SET_POSES, seed: int = BASE_SET_SEED
 ) -> tuple:
     """Flat indices of the base (identifiable) parameter set of the complete model.
 
@@ -292,8 +314,11 @@ def base_parameter_indices(
     reference study identifies the 6-DOF base set whatever is measured; pass the ``dof``
     actually measured for that measurement's own base set.
     """
+    shipped = shipped_base_set(manipulator, "nominal", dof, n_poses, seed)
+    if shipped is not None:
+        return shipped
     rows = _measured_rows(manipulator, dof, n_poses, seed, generic=False)
-    names = parameter_names(manipulator.nominal_parameters())
+    names = parameter_names(nominal_parameters_of(manipulator))
     gauge = tuple(manipulator.gauge_parameters)
     others = [j for j in range(len(names)) if j not in gauge]
     report = identifiability(rows[:, others], [names[j] for j in others])
@@ -302,7 +327,7 @@ def base_parameter_indices(
 
 @functools.lru_cache(maxsize=32)
 def generic_base_indices(
-    manipulator: AbstractManipulator, dof: int, first: tuple, n_poses: int = 50, seed: int = 0
+    manipulator: AbstractManipulator, dof: int, first: tuple, n_poses: int = BASE_SET_POSES, seed: int = BASE_SET_SEED
 ) -> tuple:
     """The base set at the generic geometry (:data:`GENERIC_SEED`) that keeps ``first``.
 
@@ -312,6 +337,10 @@ def generic_base_indices(
     nominal geometry is not special; larger where the design hides parameters that a real
     machine shows (the tracker: 29 at the nominal geometry, 35 at a generic one).
     """
+    if tuple(first) == shipped_base_set(manipulator, "nominal", dof, n_poses, seed):
+        shipped = shipped_base_set(manipulator, "generic", dof, n_poses, seed)
+        if shipped is not None:
+            return shipped
     gauge = tuple(manipulator.gauge_parameters)
     rows = np.array(_measured_rows(manipulator, dof, n_poses, seed, generic=True))
     rows[:, list(gauge)] = 0.0  # chosen among the others, then added (see base_parameter_indices)
@@ -359,7 +388,7 @@ def resolve_identified(manipulator: AbstractManipulator, measurement: Measuremen
             f"identified must be one of {', '.join(map(repr, IDENTIFIED_SETS))} or parameter names, "
             f"got {identified!r}"
         )
-    indices = parameter_indices(manipulator.nominal_parameters(), identified)
+    indices = parameter_indices(nominal_parameters_of(manipulator), identified)
     if not indices:
         raise JaxcalInputError("no parameter to identify")
     return indices

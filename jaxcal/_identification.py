@@ -36,7 +36,7 @@ from ._methods import DEFAULT_DIVERGENCE_FACTOR, DEFAULT_MAX_ITERATIONS, DEFAULT
 from ._parameters import AbstractParameters
 from ._problem import CalibrationProblem, Linearisation
 from ._robust import REWEIGHT_TOLERANCE, data_residual_weights, reweighted
-from ._solvers import AbstractSolver, LinearStep
+from ._solvers import AbstractSolver, LinearStep, as_stacked
 
 
 class RESULTS(eqx.Enumeration):
@@ -54,7 +54,10 @@ STATUS_NAMES = ("converged", "max_iterations", "diverged", "kinematics_failed")
 
 def status_names(status) -> np.ndarray:
     """Names (an array of str, the shape of the batch) of a :class:`RESULTS` item or batch."""
-    conditions = [np.asarray(status == getattr(RESULTS, name)) for name in STATUS_NAMES]
+    if isinstance(status._value, jax.core.Tracer):
+        raise JaxcalInputError("status_names needs concrete results, not traced ones")
+    codes = np.asarray(status._value)  # on the host: no compiled comparison per batch shape
+    conditions = [codes == getattr(RESULTS, name)._value for name in STATUS_NAMES]
     return np.select(conditions, np.asarray(STATUS_NAMES, dtype=object), default="unknown")
 
 
@@ -98,12 +101,12 @@ class IdentificationResult(eqx.Module):
 
     @property
     def converged(self):
-        return self.status == RESULTS.converged
+        return _status_in(self.status, RESULTS.converged)
 
     @property
     def diverged(self):
         """Diverged or kinematics failed: the iteration broke down (``max_iterations`` did not)."""
-        return (self.status == RESULTS.diverged) | (self.status == RESULTS.kinematics_failed)
+        return _status_in(self.status, RESULTS.diverged, RESULTS.kinematics_failed)
 
     @property
     def failed(self):
@@ -115,7 +118,20 @@ class IdentificationResult(eqx.Module):
         """Numerical rank of the last linearisation (singular values above ``RANK_RTOL`` times
         the largest)."""
         s = self.final.singular_values
-        return jnp.sum(s > RANK_RTOL * s[..., :1], axis=-1)
+        if isinstance(s, jax.core.Tracer):
+            return jnp.sum(s > RANK_RTOL * s[..., :1], axis=-1)
+        s = np.asarray(s)
+        return np.sum(s > RANK_RTOL * s[..., :1], axis=-1)
+
+
+def _status_in(status, *items):
+    """Whether ``status`` (a :class:`RESULTS` item or batch) is one of ``items``: a NumPy bool
+    array for concrete results (read on the host, no compiled comparison), traced otherwise."""
+    value = status._value
+    if isinstance(value, jax.core.Tracer):
+        hits = [value == item._value for item in items]
+        return hits[0] if len(hits) == 1 else jnp.any(jnp.stack(hits), axis=0)
+    return np.isin(np.asarray(value), [int(item._value) for item in items])
 
 
 class _State(eqx.Module):
@@ -155,7 +171,8 @@ class IdentificationOptions(NamedTuple):
             raise JaxcalInputError(f"step_tolerance must be >= 0 (m or rad), got {step_tolerance!r}")
         if not divergence_factor > 1:
             raise JaxcalInputError(f"divergence_factor must be > 1, got {divergence_factor!r}")
-        return cls(int(max_iterations), float(step_tolerance), float(divergence_factor))
+        # The tolerances as arrays: data of the compiled loop, not a new program for each value.
+        return cls(int(max_iterations), np.float64(step_tolerance), np.float64(divergence_factor))
 
 
 @eqx.filter_jit
@@ -321,7 +338,7 @@ def identify(
     Jit- and vmap-compatible with ``throw=False`` (the default).
     """
     options = IdentificationOptions.checked(max_iterations, step_tolerance, divergence_factor)
-    result = identification_loop(problem, solver, options)
+    result = identification_loop(problem, as_stacked(solver), options)
     if throw:
         raise_if_failed(result)
     return result

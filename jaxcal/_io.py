@@ -48,7 +48,7 @@ import numpy as np
 
 from ._data import CalibrationData
 from ._errors import JaxcalInputError
-from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS
+from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS, nominal_parameters_of
 from ._measurement import Measurement
 from ._parameters import parameters_as_dict, parameters_from_dict, parameter_names, parameter_units
 
@@ -652,7 +652,7 @@ def read_parameters(path: str, manipulator):
             shown = shown if len(shown) <= 40 else shown[:37] + "..."
             raise JaxcalInputError(f"{path}: parameter {name!r} = {shown} is not a finite number")
     try:
-        return parameters_from_dict(values, manipulator.nominal_parameters())
+        return parameters_from_dict(values, nominal_parameters_of(manipulator))
     except JaxcalInputError as error:
         raise JaxcalInputError(f"{path}: {error} (model {manipulator.name})") from None
 
@@ -708,7 +708,7 @@ def read_prior(path: str, manipulator) -> np.ndarray:
         raise JaxcalInputError(f"{path}: unknown key {unknown[0]!r}; a prior has 'default', 'kinds' and 'parameters'")
     if "model" in payload and payload["model"] != manipulator.name:
         raise JaxcalInputError(f"{path}: a prior for model {payload['model']!r}, not {manipulator.name!r}")
-    nominal = manipulator.nominal_parameters()
+    nominal = nominal_parameters_of(manipulator)
     names, units = parameter_names(nominal), parameter_units(nominal)
     kinds_of = [n.split("[")[0].split(".")[0] for n in names]
     sections = {}
@@ -890,7 +890,7 @@ def result_payload(problem, calibration, uncertainty, lines=None, **sources) -> 
         "model": problem.manipulator.name,
         **sources,
         "dof": problem.measurement.dof,
-        "poses": int(problem.data.n_poses),
+        "poses": int(np.sum(np.asarray(problem.data.row_weights) > 0)),  # not the padding
         "method": calibration.method,
         "parameter": calibration.parameter,
         "rule": calibration.rule,

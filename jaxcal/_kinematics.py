@@ -11,6 +11,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ._arrays import device_array
 from ._config import require_float64
 from ._errors import JaxcalInputError
 from ._manipulator import AbstractManipulator
@@ -85,7 +86,7 @@ def within_output_range(manipulator: AbstractManipulator, tasks):
 def check_batch_shape(array, size: int, what: str, manipulator: AbstractManipulator):
     """``array`` as a float64 JAX array of shape (size,) or (N, size), or a clear error."""
     require_float64()
-    array = jnp.asarray(array, dtype=jnp.float64)
+    array = device_array(array, jnp.float64)
     if array.ndim not in (1, 2) or array.shape[-1] != size:
         raise JaxcalInputError(
             f"{what} for model {manipulator.name!r} must have shape ({size},) or (N, {size}), "

@@ -22,9 +22,11 @@ import abc
 from typing import ClassVar
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._arrays import device_array
 from ._parameters import AbstractParameters
 
 POSE_COMPONENT_NAMES = ("x", "y", "z", "alpha", "beta", "gamma")
@@ -48,6 +50,12 @@ class AbstractManipulator(eqx.Module):
     configuration_names: ClassVar[tuple]
     task_components: ClassVar[tuple]
     measurement_point: ClassVar[tuple] = (0.0, 0.0, 0.0)
+    #: Optional data, for a model whose default instance is used often: the flat indices its
+    #: base sets leave out, ``{"nominal": {dof: (...)}, "generic": {dof: (...)}}`` (see
+    #: :func:`jaxcal.base_parameter_indices`, :func:`jaxcal.generic_base_indices`). Read only
+    #: for an instance equal to the default one of the class that defines it; every other
+    #: manipulator has its sets computed.
+    base_set_exclusions: ClassVar[dict] = {}
 
     stroke: eqx.AbstractVar[tuple]
     output_range: eqx.AbstractVar[tuple]
@@ -134,10 +142,50 @@ class AbstractManipulator(eqx.Module):
     def stroke_bounds(self):
         """``(lower, upper)`` actuator limits, two (n_actuators,) arrays in m."""
         bounds = np.asarray(self.stroke, dtype=np.float64)
-        return jnp.asarray(bounds[:, 0]), jnp.asarray(bounds[:, 1])
+        return device_array(bounds[:, 0]), device_array(bounds[:, 1])
 
     @property
     def output_range_bounds(self):
         """``(lower, upper)`` task-coordinate limits, two (n_task,) arrays in m or rad."""
         bounds = np.asarray(self.output_range, dtype=np.float64)
-        return jnp.asarray(bounds[:, 0]), jnp.asarray(bounds[:, 1])
+        return device_array(bounds[:, 0]), device_array(bounds[:, 1])
+
+
+def _strong_float64(params: AbstractParameters) -> AbstractParameters:
+    return jax.tree_util.tree_map(lambda leaf: jnp.asarray(leaf, dtype=jnp.float64), params)
+
+
+@eqx.filter_jit
+def _nominal_program(manipulator: AbstractManipulator) -> AbstractParameters:
+    return _strong_float64(manipulator.nominal_parameters())
+
+
+#: Nominal parameters by manipulator, as :func:`nominal_parameters_of` evaluated them.
+_NOMINAL = {}
+_NOMINAL_CACHE_SIZE = 64
+
+
+def nominal_parameters_of(manipulator: AbstractManipulator) -> AbstractParameters:
+    """``manipulator.nominal_parameters()``, computed once per manipulator in one compiled
+    program, every leaf a strongly typed float64 array.
+
+    What every algorithm of jaxcal calls: a model's own method runs op by op (a dozen small
+    programs on the first call), and a leaf made from a Python number is weakly typed, which
+    makes every compiled function taking the parameters a second program beside the one for
+    identified (strongly typed) parameters. A manipulator that cannot be hashed (one whose
+    fields are traced, as in the design studies' derivatives with respect to the design) is
+    evaluated where it is, each time.
+    """
+    try:
+        hash(manipulator)
+    except TypeError:
+        return _strong_float64(manipulator.nominal_parameters())
+    cached = _NOMINAL.get(manipulator)
+    if cached is None:
+        cached = _nominal_program(manipulator)
+        if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(cached)):
+            return cached  # first asked for inside a trace: the cache never holds tracers
+        if len(_NOMINAL) >= _NOMINAL_CACHE_SIZE:
+            _NOMINAL.clear()
+        _NOMINAL[manipulator] = cached
+    return cached

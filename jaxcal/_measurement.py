@@ -19,6 +19,7 @@ one for independent Gaussian noise.
 import equinox as eqx
 import jax.numpy as jnp
 
+from ._arrays import device_array
 from ._errors import JaxcalInputError
 from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS
 from ._rotation import rotation_from_angles
@@ -70,7 +71,7 @@ class Measurement(eqx.Module):
     def standard_deviations(self):
         """(dof,) standard deviation of each measured component, m or rad."""
         std = [self.position_std] * 3 + [self.orientation_std] * 3
-        return jnp.asarray([std[i] for i in self.components])
+        return device_array([std[i] for i in self.components], jnp.float64)
 
     @property
     def weights(self):

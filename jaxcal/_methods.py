@@ -9,6 +9,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from ._arrays import device_array
 from ._errors import JaxcalInputError
 from ._solvers import LeastSquares, Ridge, TruncatedSVD
 
@@ -72,8 +73,8 @@ def default_grid(method: str, n_identified: int, ridge_size: int = RIDGE_GRID_SI
     check_method(method, regularised=True)
     if method == "re":
         low, high = RIDGE_GRID_LIMITS
-        return jnp.asarray(np.logspace(np.log10(low), np.log10(high), ridge_size))
-    return jnp.arange(1, n_identified + 1)
+        return device_array(np.logspace(np.log10(low), np.log10(high), ridge_size))
+    return device_array(np.arange(1, n_identified + 1, dtype=np.int32))
 
 
 def make_solver(method: str, parameter=None):

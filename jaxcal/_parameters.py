@@ -12,10 +12,12 @@ import dataclasses
 from typing import ClassVar
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from ._arrays import device_array
 from ._errors import JaxcalInputError
 
 UNITS = ("m", "rad")
@@ -36,6 +38,16 @@ class AbstractParameters(eqx.Module):
 def flatten_parameters(params: AbstractParameters):
     """``(flat, unflatten)``: the parameters as one (n_params,) vector, and the way back."""
     return ravel_pytree(params)
+
+
+def host_flat(params: AbstractParameters):
+    """The flat parameter vector (n_params,) as a NumPy array, read from the device without a
+    compiled program (:func:`flatten_parameters` is one, per shape, outside ``jit``); a traced
+    ``params`` gives its traced flat vector instead."""
+    leaves = jax.tree_util.tree_leaves(params)
+    if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+        return flatten_parameters(params)[0]
+    return np.concatenate([np.ravel(np.asarray(leaf, dtype=np.float64)) for leaf in leaves])
 
 
 def _array_fields(params: AbstractParameters):
@@ -81,8 +93,7 @@ def parameter_units(params: AbstractParameters) -> list:
 
 def parameters_as_dict(params: AbstractParameters) -> dict:
     """``{name: value}`` of the flat parameter vector, values as Python floats (SI units)."""
-    flat, _ = flatten_parameters(params)
-    return dict(zip(parameter_names(params), np.asarray(flat).tolist()))
+    return dict(zip(parameter_names(params), np.asarray(host_flat(params)).tolist()))
 
 
 def parameters_from_dict(values: dict, like: AbstractParameters) -> AbstractParameters:
@@ -99,7 +110,7 @@ def parameters_from_dict(values: dict, like: AbstractParameters) -> AbstractPara
     if missing:
         raise JaxcalInputError(f"parameter {missing[0]!r} is missing")
     _, unflatten = flatten_parameters(like)
-    return unflatten(jnp.asarray([float(values[n]) for n in names], dtype=jnp.float64))
+    return unflatten(device_array([float(values[n]) for n in names], jnp.float64))
 
 
 def parameter_indices(params: AbstractParameters, selection) -> tuple:

@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._arrays import device_array
 from ._errors import JaxcalInputError
 from ._parameters import AbstractParameters, parameter_names, parameter_units
 
@@ -89,10 +90,14 @@ def prior_precision(params: AbstractParameters, prior) -> jnp.ndarray:
         return None
     if isinstance(prior, dict):
         prior = prior_standard_deviations(params, parameters=prior)
-    std = jnp.asarray(prior, dtype=jnp.float64)
     n = len(parameter_names(params))
+    if isinstance(prior, jax.core.Tracer):
+        if prior.shape != (n,):
+            raise JaxcalInputError(f"a prior array must have one std per parameter, shape ({n},), got {tuple(prior.shape)}")
+        return 1.0 / jnp.asarray(prior, dtype=jnp.float64)
+    std = np.asarray(prior, dtype=np.float64)  # on the host: no program of its own
     if std.shape != (n,):
         raise JaxcalInputError(f"a prior array must have one std per parameter, shape ({n},), got {tuple(std.shape)}")
-    if not isinstance(std, jax.core.Tracer) and not bool(jnp.all(std > 0)):
+    if not np.all(std > 0):
         raise JaxcalInputError("prior standard deviations must be positive (inf for none)")
-    return 1.0 / std
+    return device_array(1.0 / std)

@@ -34,9 +34,9 @@ from ._data import CalibrationData
 from ._errors import JaxcalInputError
 from ._identifiability import RANK_RTOL, resolve_identified, resolve_second_stage
 from ._jacobian import identification_jacobian
-from ._manipulator import AbstractManipulator
+from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._measurement import Measurement
-from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
+from ._parameters import AbstractParameters, flatten_parameters, host_flat, parameter_names, parameter_units
 from ._prior import prior_precision
 from ._root import NewtonOptions
 from ._robust import RobustLoss, check_robust
@@ -179,6 +179,26 @@ def _datum_rows(manipulator, identified, reference, jacobian, column_scale):
     return q.T
 
 
+@eqx.filter_jit
+def _start_of(manipulator, measurement, data, identified, start, reference, prior_precision):
+    """``(x_start (n,), column scale D (n,), datum rows (k, n) or None, the Linearisation at
+    the start)`` of a problem (see :class:`CalibrationProblem`): one compiled program."""
+    jacobian, residual, ok, configurations = _weighted_rows(manipulator, measurement, data, start, identified, None)
+    norms = jnp.linalg.norm(jacobian, axis=0)
+    # A column with no effect at the start keeps the largest norm as its scale, so that it
+    # stays at rounding level instead of being blown up to a unit column of noise.
+    largest = jnp.max(norms)
+    column_scale = jnp.where(norms > RANK_RTOL * largest, norms, largest)
+    index = np.asarray(identified)
+    start_flat, _ = flatten_parameters(start)
+    reference_flat, _ = flatten_parameters(reference)
+    x = column_scale * (start_flat[index] - reference_flat[index])
+    datum_rows = _datum_rows(manipulator, identified, reference, jacobian / column_scale, column_scale)
+    prior_rows = None if prior_precision is None else prior_precision[index] / column_scale
+    jacobian, residual = _with_prior_rows(jacobian / column_scale, residual, x, prior_rows, datum_rows)
+    return x, column_scale, datum_rows, Linearisation(jacobian, residual, ok, configurations)
+
+
 class CalibrationProblem(eqx.Module):
     """An identification problem (see the module docstring).
 
@@ -270,16 +290,15 @@ class CalibrationProblem(eqx.Module):
             raise JaxcalInputError("second_stage must contain every identified parameter, and more")
         self.second_stage = tuple(sorted(second_stage))
         if reference is None:
-            reference = start if start is not None else manipulator.nominal_parameters()
+            reference = start if start is not None else nominal_parameters_of(manipulator)
         if start is None:
             start = reference
-        reference_flat, _ = flatten_parameters(reference)
-        start_flat, _ = flatten_parameters(start)
-        index = np.asarray(self.identified)
-        outside = np.ones(reference_flat.shape[0], bool)
-        outside[index] = False
+        start_flat, reference_flat = host_flat(start), host_flat(reference)
         if not isinstance(start_flat, jax.core.Tracer) and not isinstance(reference_flat, jax.core.Tracer):
-            moved = np.flatnonzero(outside & (np.asarray(start_flat) != np.asarray(reference_flat)))
+            index = np.asarray(self.identified)
+            outside = np.ones(reference_flat.shape[0], bool)
+            outside[index] = False
+            moved = np.flatnonzero(outside & (start_flat != reference_flat))
             if moved.size:
                 name = parameter_names(reference)[int(moved[0])]
                 raise JaxcalInputError(
@@ -288,20 +307,9 @@ class CalibrationProblem(eqx.Module):
         self.manipulator, self.measurement, self.data, self.reference = manipulator, measurement, data, reference
         self.robust = check_robust(robust)
         self.prior_precision = prior_precision(reference, prior)
-        jacobian, residual, ok, configurations = _weighted_rows(
-            manipulator, measurement, data, start, self.identified, None
+        self.start, self.column_scale, self.datum_rows, self.initial = _start_of(
+            manipulator, measurement, data, self.identified, start, reference, self.prior_precision
         )
-        norms = jnp.linalg.norm(jacobian, axis=0)
-        # A column with no effect at the start keeps the largest norm as its scale, so that it
-        # stays at rounding level instead of being blown up to a unit column of noise.
-        largest = jnp.max(norms)
-        self.column_scale = jnp.where(norms > RANK_RTOL * largest, norms, largest)
-        self.start = self.column_scale * (start_flat[index] - reference_flat[index])
-        self.datum_rows = _datum_rows(manipulator, self.identified, reference, jacobian / self.column_scale, self.column_scale)
-        jacobian, residual = _with_prior_rows(
-            jacobian / self.column_scale, residual, self.start, self._prior_rows(), self.datum_rows
-        )
-        self.initial = Linearisation(jacobian, residual, ok, configurations)
 
     def _prior_rows(self):
         """(n,) ``1 / (D sigma)`` of the identified coordinates, or None without a prior."""
@@ -311,11 +319,14 @@ class CalibrationProblem(eqx.Module):
 
     # The crossing between the parameters pytree and the identified coordinates.
 
+    # Each is one compiled program where it is called outside jit (inlined inside one).
+    @eqx.filter_jit
     def parameters(self, x) -> AbstractParameters:
         """The parameters pytree at the coordinates ``x`` (n,)."""
         flat, unflatten = flatten_parameters(self.reference)
         return unflatten(flat.at[jnp.asarray(self.identified)].add(x / self.column_scale))
 
+    @eqx.filter_jit
     def coordinates(self, params: AbstractParameters):
         """The coordinates ``x`` (n,) of a parameters pytree (its identified entries)."""
         flat, _ = flatten_parameters(params)
@@ -323,6 +334,7 @@ class CalibrationProblem(eqx.Module):
         index = jnp.asarray(self.identified)
         return self.column_scale * (flat[index] - reference[index])
 
+    @eqx.filter_jit
     def linearise(self, x, configurations=None) -> Linearisation:
         """The weighted problem linearised at ``x``, forward kinematics warm-started from
         ``configurations`` (N, n_configuration) (the home configuration by default)."""
@@ -352,8 +364,7 @@ class CalibrationProblem(eqx.Module):
     def n_rows(self):
         """Measured rows of nonzero weight, ``dof`` per pose of positive weight, and one per
         datum constraint (each fixes one freedom, as a measurement would)."""
-        datum = 0 if self.datum_rows is None else self.datum_rows.shape[-2]
-        return self.measurement.dof * jnp.sum(self.data.row_weights > 0, axis=-1) + datum
+        return _n_rows(self.measurement.dof, self.data.row_weights, self.datum_rows)
 
     def with_data(self, data: CalibrationData) -> "CalibrationProblem":
         """The same problem (identified sets, reference, start) on other data."""
@@ -370,5 +381,16 @@ class CalibrationProblem(eqx.Module):
     def numerical_rank(self):
         """Rank of the first linearisation (singular values above ``RANK_RTOL`` times the
         largest): how many directions of the identified set the data can see from the start."""
-        s = jnp.linalg.svd(self.initial.jacobian, compute_uv=False)
-        return jnp.sum(s > RANK_RTOL * s[..., :1], axis=-1)
+        return _numerical_rank(self.initial.jacobian)
+
+
+@eqx.filter_jit
+def _n_rows(dof: int, row_weights, datum_rows):
+    datum = 0 if datum_rows is None else datum_rows.shape[-2]
+    return dof * jnp.sum(row_weights > 0, axis=-1) + datum
+
+
+@eqx.filter_jit
+def _numerical_rank(jacobian):
+    s = jnp.linalg.svd(jacobian, compute_uv=False)
+    return jnp.sum(s > RANK_RTOL * s[..., :1], axis=-1, dtype=jnp.int32)

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from ._data import CalibrationData
 from ._jacobian import predict_measurements
 from ._kinematics import inverse_kinematics, sample_tasks
-from ._manipulator import AbstractManipulator
+from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_units
 
@@ -54,7 +54,7 @@ def simulate_measurements(
     pose_key, noise_key = jax.random.split(key)
     commanded = manipulator.commanded  # for jaxcal.MeasurementFrames: the manipulator it wraps
     tasks = sample_tasks(commanded, pose_key, n_poses)
-    ik = inverse_kinematics(commanded, commanded.nominal_parameters(), tasks)
+    ik = inverse_kinematics(commanded, nominal_parameters_of(commanded), tasks)
     measured, fk_ok = predict_measurements(manipulator, true_params, ik.actuators, measurement)
     if noise:
         std = measurement.standard_deviations

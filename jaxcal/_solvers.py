@@ -30,11 +30,14 @@ stack of solvers sweeps a whole grid of ``mu`` or ``k`` in one compiled call.
 """
 
 import abc
+import dataclasses
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from ._arrays import device_array
 from ._errors import JaxcalInputError
 
 
@@ -139,7 +142,7 @@ class Ridge(AbstractSolver):
     ridge_parameter: jax.Array
 
     def __init__(self, ridge_parameter):
-        self.ridge_parameter = jnp.asarray(ridge_parameter, dtype=jnp.float64)
+        self.ridge_parameter = device_array(ridge_parameter, jnp.float64)
 
     def filter_factors(self, singular_values):
         s2 = singular_values**2
@@ -160,7 +163,7 @@ class TruncatedSVD(AbstractSolver):
     truncation_rank: jax.Array
 
     def __init__(self, truncation_rank):
-        self.truncation_rank = jnp.asarray(truncation_rank, dtype=jnp.int32)
+        self.truncation_rank = device_array(truncation_rank, jnp.int32)
 
     def filter_factors(self, singular_values):
         index = jnp.arange(singular_values.shape[-1])
@@ -210,6 +213,30 @@ class StackedSolver(AbstractSolver):
             return step
         normal = _normal_equations(jacobian, residual)
         return eqx.tree_at(lambda s: s.step, step, jnp.where(self.method == LEAST_SQUARES, normal, step.step))
+
+
+def as_stacked(solver: AbstractSolver) -> StackedSolver:
+    """``solver`` as a :class:`StackedSolver` of the same parameter shape (a scalar for one
+    solver) that can also take the least-squares branch: every method and parameter then runs
+    in one compiled identification program (the method is data, not a type). Entry by entry
+    the same numbers as the solver it was made from."""
+    if isinstance(solver, StackedSolver):
+        return dataclasses.replace(solver, has_least_squares=True)
+    if isinstance(solver, LeastSquares):
+        shape, code = (), LEAST_SQUARES
+    elif isinstance(solver, Ridge):
+        shape, code = jnp.shape(solver.ridge_parameter), RIDGE
+    elif isinstance(solver, TruncatedSVD):
+        shape, code = jnp.shape(solver.truncation_rank), TRUNCATED_SVD
+    else:
+        raise JaxcalInputError(
+            f"cannot run a {type(solver).__name__}; only LeastSquares, Ridge, TruncatedSVD and StackedSolver"
+        )
+    ridge = solver.ridge_parameter if code == RIDGE else np.zeros(shape)
+    rank = solver.truncation_rank if code == TRUNCATED_SVD else np.zeros(shape, np.int32)
+    return StackedSolver(
+        device_array(np.full(shape, code), jnp.int32), device_array(ridge, jnp.float64), device_array(rank, jnp.int32), True
+    )
 
 
 def _entries(solver) -> tuple:

@@ -215,6 +215,12 @@ def _check_parameters(m, c: _Checker):
         c.require(
             value.dtype == jnp.float64, f"parameter field {field!r} is {value.dtype}, not float64"
         )
+        c.require(
+            not getattr(value, "weak_type", False),
+            f"parameter field {field!r} is weakly typed (made from a Python number, as "
+            "jnp.asarray(0.0) or jnp.full(3, 0.4) make it): every compiled function would be "
+            "built twice, once for it and once for identified parameters; give dtype=jnp.float64",
+        )
         c.require(bool(np.all(np.isfinite(value))), f"parameter field {field!r} is not finite")
         unit = cls.units.get(field)
         c.require(

@@ -134,3 +134,35 @@ def test_solar_tracker_six_dof_redundancies_follow_from_its_geometry():
     np.testing.assert_allclose(eliminated["pus_base_point.z"]["pus_actuator_offset"], 1.0, rtol=1e-9)
     assert report.n_params == 43
     assert report.rank == 43 - 14
+
+
+@pytest.mark.parametrize("name", ["3prs", "ru-pus-prs", "hexapod"])
+def test_the_shipped_base_sets_are_the_computed_ones(name, monkeypatch):
+    # The base sets a built-in model ships (so that a first calibration need not find them)
+    # are found again here from the Jacobians at 50 random poses, with the shipped table out
+    # of the way; a change of a model's geometry or of the selection that moves them fails.
+    from jaxcal import _identifiability
+
+    model = jaxcal.get_model(name)
+    assert jaxcal.base_parameter_indices(model, 6) == _identifiability.shipped_base_set(model, "nominal", 6, 50, 0)
+    monkeypatch.setattr(_identifiability, "shipped_base_set", lambda *args: None)
+    compute_nominal = _identifiability.base_parameter_indices.__wrapped__
+    compute_generic = _identifiability.generic_base_indices.__wrapped__
+    n = len(jaxcal.parameter_names(model.nominal_parameters()))
+    for dof in (6, 5, 3):
+        nominal = compute_nominal(model, dof)
+        generic = compute_generic(model, dof, nominal)
+        excluded = type(model).base_set_exclusions
+        assert nominal == tuple(i for i in range(n) if i not in excluded["nominal"][dof]), dof
+        assert generic == tuple(i for i in range(n) if i not in excluded["generic"][dof]), dof
+
+
+def test_a_model_off_its_default_geometry_has_its_base_sets_computed():
+    # The shipped table holds for the default instance only: a 3-PRS built with other rails
+    # has its sets computed (shipped_base_set declines it).
+    from jaxcal import _identifiability
+
+    other = jaxcal.ThreePRS(rail_spacing=2.0)
+    assert _identifiability.shipped_base_set(other, "nominal", 6, 50, 0) is None
+    assert _identifiability.shipped_base_set(jaxcal.ThreePRS(), "nominal", 6, 51, 0) is None
+    assert len(_identifiability.shipped_base_set(jaxcal.ThreePRS(), "nominal", 6, 50, 0)) == 33

@@ -5,6 +5,7 @@ import sys
 
 from .._errors import JaxcalInputError
 from ._common import ComputationFailed, emit, error_line, model
+from .._manipulator import nominal_parameters_of
 
 
 def check_simulation_options(args) -> None:
@@ -53,7 +54,7 @@ def simulate(args) -> None:
         raise JaxcalInputError(f"--blunders {args.blunders} is more than the {args.poses} poses")
     frames = simulation_frames(args, manipulator)
     error_key, data_key = jax.random.split(jax.random.PRNGKey(args.seed))
-    true = jaxcal.perturb_parameters(manipulator.nominal_parameters(), error_key, args.length_error, args.angle_error)
+    true = jaxcal.perturb_parameters(nominal_parameters_of(manipulator), error_key, args.length_error, args.angle_error)
     settings = {"poses": args.poses, "dof": args.dof}
     if frames is None:
         data, ok = jaxcal.simulate_measurements(manipulator, true, measurement, data_key, args.poses)
@@ -150,6 +151,7 @@ def calibrate(args) -> None:
     import numpy as np
 
     import jaxcal
+    from .._data import pose_bucket
     from .._io import check_output_path, parse_floats, result_payload, write_json
 
     manipulator = model(args)
@@ -181,8 +183,11 @@ def calibrate(args) -> None:
     if args.max_iterations is not None and args.max_iterations < 1:
         raise JaxcalInputError(f"--max-iterations must be a positive integer, got {args.max_iterations}")
     options = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
+    # Padded with zero-weight rows to its pose bucket: a file of another length in the same
+    # bucket reuses every compiled program.
+    data = file.data.padded_to(pose_bucket(file.data.n_poses))
     problem = jaxcal.CalibrationProblem(  # identified named: the stages are resolved
-        manipulator, measurement, file.data, args.base, reference=setup.reference, robust=robust, prior=prior
+        manipulator, measurement, data, args.base, reference=setup.reference, robust=robust, prior=prior
     )
     result = jaxcal.calibrate(problem, args.method, parameter, args.rule, **options)
     uncertainty = jaxcal.parameter_uncertainty(result.problem, result.identification, result.pilot)
@@ -249,7 +254,7 @@ def evaluate(args) -> None:
     identified = jaxcal.read_parameters(args.params, manipulator)
     true = jaxcal.read_parameters(args.truth, manipulator)
     targets = jaxcal.task_grid(manipulator, args.points_per_axis)
-    before = jaxcal.output_errors(manipulator, manipulator.nominal_parameters(), true, targets).statistics()
+    before = jaxcal.output_errors(manipulator, nominal_parameters_of(manipulator), true, targets).statistics()
     after = jaxcal.output_errors(manipulator, identified, true, targets).statistics()
     payload = {
         "model": manipulator.name,
@@ -316,7 +321,7 @@ def compensate(args) -> None:
     text = commands_csv(manipulator, targets, ik, in_range, {"parameters": args.params, "targets": args.targets})
     # What the compensation corrects: the errors the nominal commands would leave on the
     # machine the identified parameters describe.
-    correction = jaxcal.output_errors(manipulator, manipulator.nominal_parameters(), params, jnp.asarray(targets))
+    correction = jaxcal.output_errors(manipulator, nominal_parameters_of(manipulator), params, jnp.asarray(targets))
     write_atomic(args.out, text, args.force)
     payload = {
         "model": manipulator.name,

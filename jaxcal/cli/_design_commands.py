@@ -4,6 +4,7 @@ studies (:mod:`jaxcal.design`) on the command line."""
 
 from .._errors import JaxcalInputError
 from ._common import ComputationFailed, emit, model
+from .._manipulator import nominal_parameters_of
 
 #: Plan sizes of the random plans the Monte Carlo of ``--validate`` compares with, as
 #: multiples of the optimised plan's N.
@@ -93,7 +94,7 @@ def design_poses(args) -> None:
     problem = design.design_problem(manipulator, dof=args.dof)
     optimisation_key, validation_key = jax.random.split(jax.random.PRNGKey(args.seed))
     result = design.optimise_plan(problem, args.poses, args.criterion, args.steps, args.starts, optimisation_key)
-    ik = inverse_kinematics(manipulator, manipulator.nominal_parameters(), result.tasks)
+    ik = inverse_kinematics(manipulator, nominal_parameters_of(manipulator), result.tasks)
     if not bool(np.all(np.asarray(ik.converged & ik.within_stroke))):
         raise ComputationFailed("the optimised plan has a pose the nominal inverse kinematics does not reach")
     optimised = design.plan_indices(problem, result.tasks)
@@ -230,7 +231,7 @@ def _simulate_plan(args) -> None:
         orientation_std=2e-5 if args.orientation_std is None else args.orientation_std,
         tool_point=manipulator.measurement_point,
     )
-    ik = jaxcal.inverse_kinematics(manipulator, manipulator.nominal_parameters(), jnp.asarray(tasks))
+    ik = jaxcal.inverse_kinematics(manipulator, nominal_parameters_of(manipulator), jnp.asarray(tasks))
     unreached = np.flatnonzero(~np.asarray(ik.converged & ik.within_stroke))
     if unreached.size:
         raise JaxcalInputError(
@@ -239,7 +240,7 @@ def _simulate_plan(args) -> None:
         )
     # The keys as in jaxcal simulate: the same seed, the same machine.
     error_key, data_key = jax.random.split(jax.random.PRNGKey(args.seed))
-    true = jaxcal.perturb_parameters(manipulator.nominal_parameters(), error_key, args.length_error, args.angle_error)
+    true = jaxcal.perturb_parameters(nominal_parameters_of(manipulator), error_key, args.length_error, args.angle_error)
     data, ok = design.measurements_at(manipulator, true, measurement, jax.random.split(data_key)[1], ik.actuators)
     if not bool(ok):
         raise ComputationFailed("the simulated machine failed to reach some pose of the plan")

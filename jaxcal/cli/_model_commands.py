@@ -3,6 +3,7 @@
 
 from .._errors import JaxcalError, JaxcalInputError
 from ._common import ComputationFailed, emit, model
+from .._manipulator import nominal_parameters_of
 
 
 def models(args) -> None:
@@ -27,7 +28,7 @@ def params(args) -> None:
     import jaxcal
 
     manipulator = model(args)
-    params = manipulator.nominal_parameters()
+    params = nominal_parameters_of(manipulator)
     names = jaxcal.parameter_names(params)
     units = jaxcal.parameter_units(params)
     values = jaxcal.parameters_as_dict(params)
@@ -67,7 +68,7 @@ def fk(args) -> None:
     for name, value, (lower, upper) in zip(manipulator.actuator_names, q, manipulator.stroke):
         if not lower <= value <= upper:
             raise JaxcalInputError(f"--q: actuator {name} = {value} m is outside its stroke [{lower}, {upper}] m")
-    fk = jaxcal.forward_kinematics(manipulator, manipulator.nominal_parameters(), jnp.asarray(q))
+    fk = jaxcal.forward_kinematics(manipulator, nominal_parameters_of(manipulator), jnp.asarray(q))
     if not bool(fk.converged):
         raise ComputationFailed(
             f"forward kinematics did not converge for --q {args.q} (model {manipulator.name}; "

@@ -43,7 +43,7 @@ from .._errors import JaxcalInputError
 from .._identifiability import resolve_identified
 from .._jacobian import identification_jacobian
 from .._kinematics import check_batch_shape, forward_kinematics, inverse_kinematics, task_grid
-from .._manipulator import AbstractManipulator
+from .._manipulator import AbstractManipulator, nominal_parameters_of
 from .._measurement import Measurement
 from .._parameters import AbstractParameters, flatten_parameters
 from .._rotation import rotation_from_angles
@@ -144,7 +144,7 @@ def with_geometry(problem: DesignProblem, manipulator: AbstractManipulator) -> D
     """The same problem (measurement, identified set, column scale, targets) for another
     geometry of the same model: its nominal parameters and task Jacobian recomputed.
     Traceable: the design dimensions of ``manipulator`` may be JAX tracers."""
-    params = manipulator.nominal_parameters()
+    params = nominal_parameters_of(manipulator)
     target_jacobian = tool_frame_jacobian(
         manipulator, params, problem.identified, problem.targets, problem.measurement.tool_point
     )
@@ -193,7 +193,7 @@ def design_problem(
     targets = check_batch_shape(targets, len(manipulator.task_components), "targets", manipulator)
     if targets.ndim != 2:
         raise JaxcalInputError("targets must be a batch (M, n_task)")
-    params = manipulator.nominal_parameters()
+    params = nominal_parameters_of(manipulator)
     reference, ok = weighted_plan_jacobian(manipulator, params, measurement, index, targets)
     if not bool(jnp.all(ok)):
         raise JaxcalInputError(f"the kinematics of {manipulator.name} fail at some target of the output range")

@@ -32,6 +32,7 @@ from .._errors import JaxcalInputError
 from .._kinematics import inverse_kinematics
 from ._design_problem import DesignProblem, with_geometry
 from ._indices import predicted_error
+from .._manipulator import nominal_parameters_of
 
 #: The design dimensions (fields of the model) the structure studies vary, per model name.
 DESIGN_DIMENSIONS = {
@@ -71,7 +72,7 @@ def workspace_margins(problem: DesignProblem, names: tuple, values):
     squared distance of the commands outside the stroke, and whether the inverse kinematics
     converged inside it."""
     manipulator = with_dimensions(problem.manipulator, names, values)
-    params = manipulator.nominal_parameters()
+    params = nominal_parameters_of(manipulator)
     ik = inverse_kinematics(manipulator, params, problem.targets)
     phi_x = jax.vmap(lambda x, q: jax.jacfwd(manipulator.constraint, argnums=0)(x, q, params))(
         ik.configuration, ik.actuators)

@@ -37,6 +37,7 @@ from .._identifiability import resolve_identified
 from .._identification import status_names
 from .._jacobian import predict_measurements
 from .._kinematics import check_batch_shape, inverse_kinematics
+from .._manipulator import nominal_parameters_of
 from .._measurement import Measurement
 from .._methods import DEFAULT_MAX_ITERATIONS, default_grid
 from .._parameter_choice import rule_curves
@@ -94,7 +95,7 @@ class PlanMonteCarlo(eqx.Module):
 def _simulate(manipulator, measurement, errors, keys, actuators, weights):
     def one(key, q, w):
         error_key, noise_key = jax.random.split(key)
-        true = perturb_parameters(manipulator.nominal_parameters(), error_key, *errors)
+        true = perturb_parameters(nominal_parameters_of(manipulator), error_key, *errors)
         data, ok = measurements_at(manipulator, true, measurement, noise_key, q)
         return true, CalibrationData(data.actuators, data.measured, w), ok
 
@@ -148,7 +149,7 @@ def validate_plan(
     rows = np.asarray(jnp.sum(weights > 0, axis=-1)) * measurement.dof
     if int(rows.min()) < problem.n_identified:
         raise JaxcalInputError(f"a trial's plan has {int(rows.min())} measured rows, fewer than {problem.n_identified} parameters")
-    ik = inverse_kinematics(manipulator, manipulator.nominal_parameters(), tasks.reshape(-1, n_task))
+    ik = inverse_kinematics(manipulator, nominal_parameters_of(manipulator), tasks.reshape(-1, n_task))
     if not bool(jnp.all(ik.converged & ik.within_stroke)):
         raise JaxcalInputError(f"some pose of the plan is not reached by {manipulator.name} inside its stroke")
     actuators = ik.actuators.reshape(count, n_poses, manipulator.n_actuators)
@@ -167,7 +168,7 @@ def validate_plan(
     ranks = _gcv_ranks(tsvd_problems, pilot, default_grid("tsvd", tsvd_problems.n_identified))
     tsvd = identify_batch(tsvd_problems, stack_solvers([TruncatedSVD(ranks)]), **options)
     least_squares = identify_batch(ls_problems, stack_solvers([LeastSquares()] * count), **options)
-    nominal = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), manipulator.nominal_parameters())
+    nominal = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), nominal_parameters_of(manipulator))
     params = jax.tree_util.tree_map(lambda *p: jnp.concatenate(p), nominal, least_squares.params, tsvd.params)
     machines = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, a, a]), true)
     statistics = jax.device_get(output_error_statistics(manipulator, params, machines, problem.targets, true_batched=True))

@@ -81,6 +81,14 @@ class Hexapod(AbstractManipulator):
     #: or workpiece sits, so that errors are reported where the work is done, lever arm of the
     #: orientation errors included. (6-DOF identifiability does not depend on the point.)
     measurement_point: ClassVar[tuple] = (0.0, 0.0, 0.1)
+    #: The flat indices each base set leaves out, per measured DOF, at the default geometry
+    #: (:func:`jaxcal.base_parameter_indices`) and at the generic one
+    #: (:func:`jaxcal.generic_base_indices`): shipped, so that a first calibration does not build
+    #: the 50-pose Jacobians that find them (``tests/test_identifiability.py`` finds them again).
+    base_set_exclusions: ClassVar[dict] = {
+        "nominal": {6: (), 5: (34,), 3: (32, 34, 35)},
+        "generic": {6: (), 5: (34,), 3: (32, 34, 35)},
+    }
 
     base_radius: float = 0.5
     platform_radius: float = 0.3

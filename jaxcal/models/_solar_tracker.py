@@ -148,6 +148,14 @@ class SolarTracker(AbstractManipulator):
     #: Measured point in the platform frame (m): a target 0.4 m out along the panel normal
     #: (at the centre of rotation itself a position-only measurement would see nothing).
     measurement_point: ClassVar[tuple] = (0.0, 0.0, 0.4)
+    #: The flat indices each base set leaves out, per measured DOF, at the default geometry
+    #: (:func:`jaxcal.base_parameter_indices`) and at the generic one
+    #: (:func:`jaxcal.generic_base_indices`): shipped, so that a first calibration does not build
+    #: the 50-pose Jacobians that find them (``tests/test_identifiability.py`` finds them again).
+    base_set_exclusions: ClassVar[dict] = {
+        "nominal": {6: (2, 3, 4, 5, 8, 9, 11, 13, 14, 18, 19, 20, 25, 37), 5: (2, 3, 4, 5, 8, 9, 11, 13, 14, 18, 19, 20, 25, 37, 40), 3: (2, 3, 4, 5, 8, 9, 11, 13, 14, 15, 16, 18, 19, 20, 25, 37, 40)},
+        "generic": {6: (2, 5, 11, 18, 19, 20, 25, 37), 5: (2, 5, 11, 18, 19, 20, 25, 37, 40), 3: (2, 5, 11, 15, 16, 18, 19, 20, 25, 37, 40)},
+    }
 
     column_height: float = 1.2
     base_radius: float = 0.55
@@ -171,14 +179,14 @@ class SolarTracker(AbstractManipulator):
             second_axis_direction=jnp.array([math.pi / 2, 0.0]),
             platform_home_position=centre,
             platform_home_orientation=jnp.zeros(3),
-            prs_actuator_offset=jnp.asarray(0.0),
-            prs_link_length=jnp.asarray(length),
+            prs_actuator_offset=jnp.asarray(0.0, dtype=jnp.float64),
+            prs_link_length=jnp.asarray(length, dtype=jnp.float64),
             prs_base_point=jnp.array([r_b, 0.0, 0.0]),
             prs_rail_tilt=jnp.zeros(2),
             prs_revolute_axis=jnp.array([math.pi / 2, 0.0]),
             prs_platform_joint=jnp.array([r_p, 0.0, 0.0]),
-            pus_actuator_offset=jnp.asarray(0.0),
-            pus_link_length=jnp.asarray(length),
+            pus_actuator_offset=jnp.asarray(0.0, dtype=jnp.float64),
+            pus_link_length=jnp.asarray(length, dtype=jnp.float64),
             pus_base_point=jnp.array([0.0, r_b, 0.0]),
             pus_rail_tilt=jnp.zeros(2),
             pus_platform_joint=jnp.array([0.0, r_p, 0.0]),

@@ -97,6 +97,14 @@ class ThreePRS(AbstractManipulator):
     task_components: ClassVar[tuple] = (2, 3, 4)
     #: Measured point in the platform frame (m): the spindle nose, 100 mm below the centre.
     measurement_point: ClassVar[tuple] = (0.0, 0.0, -0.1)
+    #: The flat indices each base set leaves out, per measured DOF, at the default geometry
+    #: (:func:`jaxcal.base_parameter_indices`) and at the generic one
+    #: (:func:`jaxcal.generic_base_indices`): shipped, so that a first calibration does not build
+    #: the 50-pose Jacobians that find them (``tests/test_identifiability.py`` finds them again).
+    base_set_exclusions: ClassVar[dict] = {
+        "nominal": {6: (8, 11, 14), 5: (8, 11, 14, 33), 3: (8, 11, 14, 28, 29, 35)},
+        "generic": {6: (8, 11, 14), 5: (8, 11, 14, 33), 3: (8, 11, 14, 28, 29, 35)},
+    }
 
     base_radius: float = 0.25
     platform_radius: float = 0.15
@@ -120,7 +128,7 @@ class ThreePRS(AbstractManipulator):
         radial = jnp.stack([jnp.cos(az), jnp.sin(az), jnp.zeros(3)], axis=-1)
         return ThreePRSParameters(
             actuator_offset=jnp.zeros(3),
-            link_length=jnp.full(3, self.link_length),
+            link_length=jnp.full(3, self.link_length, dtype=jnp.float64),
             base_point=self.base_radius * radial,
             rail_tilt=jnp.zeros((3, 2)),
             revolute_axis=jnp.stack([az + jnp.pi / 2, jnp.zeros(3)], axis=-1),

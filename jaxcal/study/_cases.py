@@ -13,6 +13,7 @@ from .._identifiability import IdentifiabilityReport, identifiability
 from .._identification import IdentificationResult, status_names
 from .._jacobian import identification_jacobian
 from .._kinematics import inverse_kinematics, sample_tasks, task_grid
+from .._manipulator import nominal_parameters_of
 from .._measurement import Measurement
 from .._methods import DEFAULT_RULE
 from .._parameters import AbstractParameters, parameter_names
@@ -47,7 +48,7 @@ def realisation(manipulator, measurement, settings, key):
     errors, the same for every DOF) and its noisy measurements under ``measurement`` (the
     poses and noise depend on the DOF). Jit- and vmap-compatible."""
     error_key, data_key = jax.random.split(key)
-    true = perturb_parameters(manipulator.nominal_parameters(), error_key, settings.length_error, settings.angle_error)
+    true = perturb_parameters(nominal_parameters_of(manipulator), error_key, settings.length_error, settings.angle_error)
     data, ok = simulate_measurements(
         manipulator, true, measurement, jax.random.fold_in(data_key, measurement.dof), settings.n_poses
     )
@@ -102,7 +103,7 @@ def run_case(manipulator, dof: int, settings, progress=None, key=None, spectra: 
     progress = progress or (lambda message: None)
     measurement = study_measurement(manipulator, dof, settings)
     key = case_key(settings.seed, manipulator.name) if key is None else key
-    nominal = manipulator.nominal_parameters()
+    nominal = nominal_parameters_of(manipulator)
     true, data, ok = realisation(manipulator, measurement, settings, key)
     if not bool(ok):
         raise RuntimeError(f"{manipulator.name}: the simulated machine missed a pose")

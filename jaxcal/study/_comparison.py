@@ -17,6 +17,7 @@ import numpy as np
 from .._batch import concatenate_problems, identify_batch, repeat_problem
 from .._evaluation import OutputErrorStatistics, output_error_statistics
 from .._identification import IdentificationResult
+from .._manipulator import nominal_parameters_of
 from .._methods import RULES, default_grid, make_solver
 from .._parameter_choice import RuleCurves, check_holdout, rule_curves, validation_errors
 from .._problem import CalibrationProblem
@@ -123,7 +124,7 @@ def compare_methods(
     batch = jax.device_get(identify_batch(problems, stack_solvers(solvers), chunk_size=chunk_size, **options))
 
     manipulator = problem.manipulator
-    nominal = manipulator.nominal_parameters()
+    nominal = nominal_parameters_of(manipulator)
     evaluated = jax.tree_util.tree_map(lambda n, p: np.concatenate([n[None], p[:n_whole]]), nominal, batch.params)
     statistics = jax.device_get(output_error_statistics(manipulator, evaluated, true_params, targets))
     pilot = _pick(batch, 1)

@@ -13,6 +13,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from .._manipulator import nominal_parameters_of
 
 #: Share of an error cut that makes an identification "work" (the reference study's 90 %).
 WORKS = 0.9
@@ -111,7 +112,7 @@ def _far_parameters(case, method, limit: float = 10.0) -> str:
     problem = case.problem
     identification = case.results[method].identification
     index = np.asarray(problem.identified)
-    nominal = np.asarray(flatten_parameters(problem.manipulator.nominal_parameters())[0])[index]
+    nominal = np.asarray(flatten_parameters(nominal_parameters_of(problem.manipulator))[0])[index]
     identified = np.asarray(flatten_parameters(identification.params)[0])[index] - nominal
     true = np.asarray(flatten_parameters(case.true)[0])[index] - nominal
     units = np.asarray(parameter_units(case.true))[index]

@@ -25,6 +25,7 @@ from .._batch import concatenate_problems, identify_batch, problem_batch, repeat
 from .._evaluation import OutputErrorStatistics, output_error_statistics
 from .._identifiability import resolve_identified, resolve_second_stage
 from .._identification import status_names
+from .._manipulator import nominal_parameters_of
 from .._methods import METHODS, default_grid, make_solver
 from .._parameter_choice import rule_curves
 from .._solvers import LeastSquares, TruncatedSVD, stack_solvers
@@ -140,7 +141,7 @@ def monte_carlo(manipulator, dof: int, settings, keys, targets, methods=tuple(ME
         [stack_solvers([LeastSquares()] * count) if m == "ls" else make_solver(m, values[m]) for m in methods]
     )
     result = _on_devices(_identify_stage, (settings.max_iterations, settings.chunk_size), (concatenate_problems([problems] * len(methods)), solvers))
-    params = concatenate_problems([repeat_problem(manipulator.nominal_parameters(), count), result.params])
+    params = concatenate_problems([repeat_problem(nominal_parameters_of(manipulator), count), result.params])
     statistics = jax.device_get(
         _on_devices(_statistics_stage, (manipulator, targets), (params, concatenate_problems([true] * (len(methods) + 1))))
     )

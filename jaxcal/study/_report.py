@@ -7,6 +7,7 @@ import os
 import numpy as np
 
 from .._io import write_atomic
+from .._manipulator import nominal_parameters_of
 from .._methods import METHODS, RULES
 from .._parameters import flatten_parameters, parameter_names, parameter_units
 
@@ -32,7 +33,7 @@ def _g(value, digits=4):
 
 
 def parameter_table(manipulator):
-    params = manipulator.nominal_parameters()
+    params = nominal_parameters_of(manipulator)
     flat, _ = flatten_parameters(params)
     return [[n, repr(float(v)), u] for n, v, u in zip(parameter_names(params), np.asarray(flat), parameter_units(params))]
 
@@ -51,7 +52,7 @@ def identified_table(case, chain_filter):
     that is what an identification can recover.
     """
     manipulator = case.problem.manipulator
-    nominal = np.asarray(flatten_parameters(manipulator.nominal_parameters())[0])
+    nominal = np.asarray(flatten_parameters(nominal_parameters_of(manipulator))[0])
     true = np.asarray(flatten_parameters(case.true)[0])
     names = parameter_names(case.true)
     units = parameter_units(case.true)
