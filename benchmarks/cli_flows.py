@@ -1,0 +1,105 @@
+"""``python -m benchmarks.cli_flows``: what a user waits for, command by command, cold and warm.
+
+Each flow runs as the user runs it, a fresh ``jaxcal`` process, under ``/usr/bin/time`` (user +
+system CPU-seconds and wall seconds) and ``JAX_LOG_COMPILES=1`` (programs built: JAX's
+``Compiling`` records; those the persistent cache served: its ``cache hit`` records). Cold is an
+empty compilation cache, warm the same command again. The baseline, in the same run, is
+``python -c "import jax"``: a warm command's CPU time is reported as a ratio to it.
+
+Flows: simulate then calibrate (TSVD, GCV) of a 40-row 6-DOF file of each built-in model, and a
+47-row file of the same pose bucket after it.
+
+Writes ``cli_flows.json`` and prints a Markdown table (``--out DIR``, this folder by default).
+Exit status 0, 1 when a command failed, 2 for bad arguments.
+"""
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+
+MODELS = ("3prs", "hexapod", "ru-pus-prs")
+DEFAULT_OUT = os.path.dirname(os.path.abspath(__file__))
+_TIME = re.compile(r"^CPU (?P<user>[\d.]+) (?P<system>[\d.]+) (?P<wall>[\d.]+)$", re.MULTILINE)
+
+
+def measure(argv, cache: str, cwd: str) -> dict:
+    """CPU-seconds, wall seconds and program counts of one command in a fresh process."""
+    environment = dict(os.environ, JAX_LOG_COMPILES="1", JAXCAL_CACHE_DIR=cache)
+    done = subprocess.run(
+        ["/usr/bin/time", "-f", "CPU %U %S %e", *argv], cwd=cwd, env=environment,
+        capture_output=True, text=True,
+    )
+    times = _TIME.findall(done.stderr)
+    if done.returncode != 0 or not times:
+        raise RuntimeError(f"{' '.join(argv)} failed ({done.returncode}): {done.stderr[-2000:]}")
+    user, system, wall = (float(v) for v in times[-1])
+    return {
+        "cpu_s": round(user + system, 2),
+        "wall_s": wall,
+        "programs": done.stderr.count("\nCompiling ") + done.stderr.startswith("Compiling "),
+        "loaded_from_cache": done.stderr.count("Persistent compilation cache hit"),
+    }
+
+
+def run(out: str) -> dict:
+    jaxcal = shutil.which("jaxcal")
+    if jaxcal is None:
+        raise RuntimeError("the jaxcal command is not installed (pip install -e .)")
+    work = tempfile.mkdtemp(prefix="jaxcal-cli-flows-")
+    cache = os.path.join(work, "cache")
+    rows = {"import_jax": measure([sys.executable, "-c", "import jax"], "off", work)}
+    for model in MODELS:
+        for poses in (40, 47):
+            subprocess.run(
+                [jaxcal, "simulate", "--model", model, "--dof", "6", "--poses", str(poses), "--seed", str(poses),
+                 "--out", f"{model}-{poses}.csv", "--truth", f"{model}-{poses}-truth.json"],
+                cwd=work, check=True, capture_output=True, env=dict(os.environ, JAXCAL_CACHE_DIR="off"),
+            )
+        shutil.rmtree(cache, ignore_errors=True)
+        calibrate = [jaxcal, "calibrate", f"{model}-40.csv", "--model", model, "--out", "r.json", "--force"]
+        rows[f"calibrate {model} cold"] = measure(calibrate, cache, work)
+        rows[f"calibrate {model} warm"] = measure(calibrate, cache, work)
+        calibrate[2] = f"{model}-47.csv"
+        rows[f"calibrate {model} 47 rows, same bucket"] = measure(calibrate, cache, work)
+    shutil.rmtree(work, ignore_errors=True)
+    baseline = rows["import_jax"]["cpu_s"]
+    for name, row in rows.items():
+        row["cpu_over_import_jax"] = round(row["cpu_s"] / baseline, 2)
+    with open(os.path.join(out, "cli_flows.json"), "w") as handle:
+        json.dump(rows, handle, indent=1)
+    return rows
+
+
+def table(rows: dict) -> str:
+    lines = ["| flow | CPU-s | wall s | / import jax | programs | of them loaded |", "|---|---|---|---|---|---|"]
+    for name, row in rows.items():
+        lines.append(
+            f"| {name} | {row['cpu_s']} | {row['wall_s']} | {row['cpu_over_import_jax']} | {row['programs']} "
+            f"| {row['loaded_from_cache']} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.cli_flows", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=DEFAULT_OUT, help="folder for cli_flows.json (default: benchmarks/)")
+    args = parser.parse_args(argv)
+    if not os.path.isdir(args.out):
+        print(f"python -m benchmarks.cli_flows: error: --out {args.out!r} is no folder", file=sys.stderr)
+        return 2
+    try:
+        rows = run(args.out)
+    except RuntimeError as error:
+        print(f"python -m benchmarks.cli_flows: failed: {error}", file=sys.stderr)
+        return 1
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
