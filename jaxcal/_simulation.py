@@ -9,6 +9,7 @@ its own forward kinematics of those inputs, and the instrument adds Gaussian noi
 measurement model's standard deviations (default 5 um and 2e-5 rad).
 """
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -25,6 +26,7 @@ LENGTH_ERROR = 1e-4
 ANGLE_ERROR = 1e-3
 
 
+@eqx.filter_jit
 def perturb_parameters(
     params: AbstractParameters, key, length_error=LENGTH_ERROR, angle_error=ANGLE_ERROR
 ) -> AbstractParameters:
@@ -34,6 +36,7 @@ def perturb_parameters(
     return unflatten(flat + scale * jax.random.normal(key, flat.shape, dtype=flat.dtype))
 
 
+@eqx.filter_jit
 def simulate_measurements(
     manipulator: AbstractManipulator,
     true_params: AbstractParameters,

@@ -99,6 +99,7 @@ def _tool_frame(manipulator, params, actuators, start, tool_point):
     return jnp.concatenate([pose[:3] + rotation @ tool_point, rotation[:, 2]])
 
 
+@eqx.filter_jit
 def tool_frame_jacobian(manipulator, params, identified: tuple, targets, tool_point):
     """(M, 6, n) derivatives of the tool point position and tool axis at the targets (M, n_task)
     with respect to the identified flat parameters (SI units), at the geometry ``params``;
@@ -118,6 +119,7 @@ def tool_frame_jacobian(manipulator, params, identified: tuple, targets, tool_po
     return jax.vmap(one)(ik.actuators, jax.lax.stop_gradient(ik.configuration))
 
 
+@eqx.filter_jit
 def weighted_plan_jacobian(manipulator, params, measurement, identified: tuple, tasks):
     """``(J_w (N * dof, n), ok (N,))``: the weighted identification Jacobian at the poses
     ``tasks`` (N, n_task), commanded by the inverse kinematics of ``params``, and whether each

@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .._arrays import device_array
 from .._errors import JaxcalError, JaxcalInputError
 from .._kinematics import inverse_kinematics, sample_tasks
 from ._design_problem import DesignProblem
@@ -58,6 +59,7 @@ def tasks_from_logits(manipulator, logits):
     return lower + (upper - lower) * jax.nn.sigmoid(logits)
 
 
+@eqx.filter_jit
 def logits_from_tasks(manipulator, tasks):
     """The inverse of :func:`tasks_from_logits` (tasks strictly inside the output range; those
     on a limit are moved 1e-9 of the range inside)."""
@@ -76,6 +78,7 @@ def plan_feasibility(manipulator, params, tasks):
     return ik.converged & ik.within_stroke, jnp.sum(outside**2, axis=-1)
 
 
+@eqx.filter_jit
 def random_plans(manipulator, key, starts: int, n_poses: int):
     """``starts`` plans of ``n_poses`` poses drawn uniformly over the output range (what
     ``jaxcal simulate`` does), (starts, n_poses, n_task)."""
@@ -152,31 +155,36 @@ def _optimise(problem, criterion, start_logits, steps, learning_rate):
     schedule = optax.cosine_decay_schedule(learning_rate, max(steps, 1), FINAL_LEARNING_RATE_FRACTION)
     optimiser = optax.adam(schedule)
     value_and_grad = jax.vmap(jax.value_and_grad(lambda u: _loss_and_feasible(problem, criterion, u), has_aux=True))
-    (loss0, ok0), _ = value_and_grad(start_logits)
 
-    def step(carry, _):
+    # One gradient evaluation in the whole program, inside the scan: its steps + 1 passes
+    # evaluate the start (pass 0), each iterate, and the last iterate (pass ``steps``, whose
+    # update is not taken). Evaluated before and after the scan as well, as it once was, the
+    # gradient through the identification Jacobian was compiled three times (the tracker's plan
+    # took minutes to compile).
+    def step(carry, index):
         logits, state, best_logits, best_loss = carry
         (loss, ok), grad = value_and_grad(logits)
         usable = jnp.isfinite(loss) & jnp.all(jnp.isfinite(grad), axis=(-2, -1))
         grad = jnp.where(usable[:, None, None], grad, 0.0)
-        updates, state = optimiser.update(grad, state, logits)
-        moved = optax.apply_updates(logits, updates)
-        # The loss at ``logits`` is known here: keep the best feasible iterate seen.
-        better = ok & usable & (loss < best_loss)
+        updates, moved_state = optimiser.update(grad, state, logits)
+        last = index == steps
+        moved = jnp.where(last, logits, optax.apply_updates(logits, updates))
+        state = jax.tree_util.tree_map(lambda new, old: jnp.where(last, old, new), moved_state, state)
+        # The start and the last iterate count where their loss is finite; the iterates
+        # between, where their gradient is too (a step is taken from them).
+        counts = jnp.where((index == 0) | last, jnp.isfinite(loss), usable)
+        better = ok & counts & (loss < best_loss)
         best_logits = jnp.where(better[:, None, None], logits, best_logits)
         best_loss = jnp.where(better, loss, best_loss)
-        return (moved, state, best_logits, best_loss), jnp.where(ok & usable, loss, jnp.nan)
+        return (moved, state, best_logits, best_loss), (jnp.where(ok & counts, loss, jnp.nan), ok)
 
-    init = (start_logits, optimiser.init(start_logits), start_logits, jnp.where(ok0, loss0, jnp.inf))
-    (logits, _, best_logits, best_loss), losses = jax.lax.scan(step, init, None, length=steps)
-    # The last iterate is checked too.
-    (loss, ok), _ = value_and_grad(logits)
-    better = ok & jnp.isfinite(loss) & (loss < best_loss)
-    best_logits = jnp.where(better[:, None, None], logits, best_logits)
-    losses = jnp.concatenate([losses, jnp.where(ok, loss, jnp.nan)[None]])
+    init = (start_logits, optimiser.init(start_logits), start_logits, jnp.full(start_logits.shape[0], jnp.inf))
+    (_, _, best_logits, _), (losses, feasible) = jax.lax.scan(step, init, jnp.arange(steps + 1))
     plans = tasks_from_logits(problem.manipulator, best_logits)
-    values = jax.vmap(lambda t: CRITERIA[criterion].pick(plan_indices(problem, t)))(plans)
-    return plans, values, losses, ok0
+    starts = tasks_from_logits(problem.manipulator, start_logits)
+    values = jax.vmap(lambda t: CRITERIA[criterion].pick(plan_indices(problem, t)))(jnp.concatenate([plans, starts]))
+    count = start_logits.shape[0]
+    return plans, values[:count], losses, feasible[0], values[count:]
 
 
 def _history_values(criterion, losses):
@@ -225,13 +233,14 @@ def optimise_plan(
     if start_tasks.ndim != 3 or start_tasks.shape[1:] != (n_poses, n_task):
         raise JaxcalInputError(f"start_tasks must have shape (K, {n_poses}, {n_task}), got {tuple(start_tasks.shape)}")
     logits = logits_from_tasks(problem.manipulator, start_tasks)
-    plans, values, losses, start_ok = _optimise(problem, criterion, logits, int(steps), float(learning_rate))
+    plans, values, losses, start_ok, start_values = _optimise(
+        problem, criterion, logits, int(steps), device_array(learning_rate, jnp.float64)
+    )
     if not bool(jnp.all(start_ok)):
         raise JaxcalError(
             f"some random starting plan of {problem.manipulator.name} has a pose outside the stroke or the "
             "working mode: its output range is not entirely reachable"
         )
-    start_values = jax.vmap(lambda t: CRITERIA[criterion].pick(plan_indices(problem, t)))(tasks_from_logits(problem.manipulator, logits))
     higher = CRITERIA[criterion].higher_is_better
     best = jnp.argmax(values) if higher else jnp.argmin(values)
     return PlanOptimisation(
