@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._arrays import device_array
 from ._errors import JaxcalInputError
 from ._evaluation import pose_errors
 from ._kinematics import forward_kinematics, inverse_kinematics
@@ -110,19 +111,28 @@ def compensation_table(manipulator: AbstractManipulator, params: AbstractParamet
     - `points_per_axis`: ``G`` (an int >= 2, every task coordinate) or one per task coordinate.
     """
     sizes = _grid_sizes(manipulator, points_per_axis)
-    lower, upper = manipulator.output_range_bounds
-    axes = tuple(jnp.linspace(lo, hi, g) for lo, hi, g in zip(lower, upper, sizes))
-    tasks = jnp.stack([m.ravel() for m in jnp.meshgrid(*axes, indexing="ij")], axis=-1)
+    bounds = np.asarray(manipulator.output_range, dtype=np.float64)  # the grid on the host
+    axes = tuple(np.linspace(lo, hi, g) for (lo, hi), g in zip(bounds, sizes))
+    tasks = np.stack([m.ravel() for m in np.meshgrid(*axes, indexing="ij")], axis=-1)
+    actuators, corrections, reachable = _table_commands(manipulator, params, device_array(tasks))
+    return CompensationTable(tuple(device_array(a) for a in axes), device_array(tasks), actuators, corrections, reachable)
+
+
+@eqx.filter_jit
+def _table_commands(manipulator, params, tasks):
+    """``(actuators, corrections, reachable)`` of the table at the nodes ``tasks``: one program."""
     ik = inverse_kinematics(manipulator, params, tasks)
     nominal = inverse_kinematics(manipulator, nominal_parameters_of(manipulator), tasks)
     reachable = ik.converged & ik.within_stroke
     both = reachable & nominal.converged
-    return CompensationTable(
-        axes, tasks, jnp.where(reachable[:, None], ik.actuators, jnp.nan),
-        jnp.where(both[:, None], ik.actuators - nominal.actuators, jnp.nan), reachable,
+    return (
+        jnp.where(reachable[:, None], ik.actuators, jnp.nan),
+        jnp.where(both[:, None], ik.actuators - nominal.actuators, jnp.nan),
+        reachable,
     )
 
 
+@eqx.filter_jit
 def interpolate(table: CompensationTable, tasks, values: str = "actuators"):
     """Multilinear interpolation of the table's ``values`` (``"actuators"`` or
     ``"corrections"``) at ``tasks`` (N, n_task): ``(values (N, n_actuators), ok (N,))``, ok
@@ -159,23 +169,18 @@ def interpolation_error(
     the controller interpolates its ``values``: ``"actuators"`` (the commands themselves) or
     ``"corrections"`` (added to the nominal model's commands); ``tool_point`` (3,) is the
     model's measurement point by default."""
+    if values not in ("actuators", "corrections"):
+        raise JaxcalInputError(f"values must be 'actuators' or 'corrections', got {values!r}")
     if tool_point is None:
         tool_point = manipulator.measurement_point
-    tool_point = jnp.asarray(tool_point, dtype=jnp.float64)
-    centres = [(a[:-1] + a[1:]) / 2 for a in table.axes]
-    midpoints = jnp.stack([m.ravel() for m in jnp.meshgrid(*centres, indexing="ij")], axis=-1)
-    exact = inverse_kinematics(manipulator, params, midpoints)
-    interpolated, ok = interpolate(table, midpoints, values)
-    if values == "corrections":
-        nominal = inverse_kinematics(manipulator, nominal_parameters_of(manipulator), midpoints)
-        interpolated, ok = interpolated + nominal.actuators, ok & nominal.converged
-    ok = ok & exact.converged & exact.within_stroke
-    safe = jnp.where(ok[:, None], interpolated, exact.actuators)
-    driven = forward_kinematics(manipulator, params, safe, exact.configuration)
-    ok = ok & driven.converged
-    position, orientation, tilt, _ = jax.vmap(lambda t, a: pose_errors(t, a, tool_point))(exact.pose, driven.pose)
-    command = jnp.max(jnp.abs(safe - exact.actuators), axis=-1)
-    keep = np.asarray(ok)
+    centres = [(a[:-1] + a[1:]) / 2 for a in (np.asarray(a) for a in table.axes)]
+    midpoints = np.stack([m.ravel() for m in np.meshgrid(*centres, indexing="ij")], axis=-1)
+    position, orientation, tilt, command, ok = (
+        np.asarray(a) for a in _midpoint_errors(
+            manipulator, params, table, values, device_array(tool_point, jnp.float64), device_array(midpoints)
+        )
+    )
+    keep = ok
     count = int(keep.sum())
 
     def stat(values, reduce):
@@ -193,3 +198,21 @@ def interpolation_error(
         mean_tilt_error=stat(tilt, np.mean),
         max_orientation_error=stat(orientation, np.max),
     )
+
+
+@eqx.filter_jit
+def _midpoint_errors(manipulator, params, table, values, tool_point, midpoints):
+    """``(position, orientation, tilt, command error, ok)`` (M,) each at the ``midpoints``
+    (M, n_task) when the controller interpolates ``values``: one program."""
+    exact = inverse_kinematics(manipulator, params, midpoints)
+    interpolated, ok = interpolate(table, midpoints, values)
+    if values == "corrections":
+        nominal = inverse_kinematics(manipulator, nominal_parameters_of(manipulator), midpoints)
+        interpolated, ok = interpolated + nominal.actuators, ok & nominal.converged
+    ok = ok & exact.converged & exact.within_stroke
+    safe = jnp.where(ok[:, None], interpolated, exact.actuators)
+    driven = forward_kinematics(manipulator, params, safe, exact.configuration)
+    ok = ok & driven.converged
+    position, orientation, tilt, _ = jax.vmap(lambda t, a: pose_errors(t, a, tool_point))(exact.pose, driven.pose)
+    command = jnp.max(jnp.abs(safe - exact.actuators), axis=-1)
+    return position, orientation, tilt, command, ok

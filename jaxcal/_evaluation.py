@@ -19,6 +19,7 @@ target, at the tool point:
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._kinematics import forward_kinematics, inverse_kinematics
 from ._manipulator import AbstractManipulator
@@ -44,8 +45,11 @@ class OutputErrors(eqx.Module):
     ok: jax.Array
 
     def statistics(self) -> "OutputErrorStatistics":
-        """Maximum and mean of each error over the targets that are ok."""
-        return _statistics(self)
+        """Maximum and mean of each error over the targets that are ok (computed on the host
+        for concrete errors, with no compiled program; traced inside a trace)."""
+        if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(self)):
+            return _statistics(self, jnp)
+        return _statistics(jax.tree_util.tree_map(np.asarray, self), np)
 
 
 class OutputErrorStatistics(eqx.Module):
@@ -71,7 +75,9 @@ class OutputErrorStatistics(eqx.Module):
 
     @property
     def all_targets_ok(self):
-        return self.n_failed == 0
+        if isinstance(self.n_failed, jax.core.Tracer):
+            return self.n_failed == 0
+        return np.asarray(self.n_failed) == 0  # read on the host: no compiled comparison
 
     def as_dict(self) -> dict:
         """JSON-ready floats (one evaluation): errors in m and rad, keys with their units."""
@@ -90,18 +96,21 @@ class OutputErrorStatistics(eqx.Module):
         }
 
 
-def _statistics(errors: OutputErrors) -> OutputErrorStatistics:
+def _statistics(errors: OutputErrors, xp) -> OutputErrorStatistics:
+    """The statistics with the array namespace ``xp`` (``jax.numpy`` or ``numpy``)."""
     ok = errors.ok
-    count = jnp.sum(ok)
+    count = xp.sum(ok, axis=-1)
 
     def max_mean(values):
-        masked = jnp.where(ok, values, 0.0)
-        return jnp.where(count > 0, jnp.max(masked), jnp.nan), jnp.where(count > 0, jnp.sum(masked) / count, jnp.nan)
+        masked = xp.where(ok, values, 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):  # no target ok: NaN, as jnp gives
+            mean = xp.sum(masked, axis=-1) / count
+        return xp.where(count > 0, xp.max(masked, axis=-1), xp.nan), xp.where(count > 0, mean, xp.nan)
 
     position, orientation = max_mean(errors.position_error), max_mean(errors.orientation_error)
     tilt, spin = max_mean(errors.tilt_error), max_mean(errors.spin_error)
     return OutputErrorStatistics(
-        *position, *orientation, *tilt, *spin, jnp.asarray(ok.shape[-1]), ok.shape[-1] - count
+        *position, *orientation, *tilt, *spin, xp.asarray(ok.shape[-1]), ok.shape[-1] - count
     )
 
 

@@ -778,7 +778,7 @@ def table_csv(manipulator, table, errors: dict, sources: dict) -> str:
         out.write(f"# {key}: {value}\n")
     out.write("# grid: " + " x ".join(f"{g} {n}" for g, n in zip(table.shape, manipulator.task_names))
               + " nodes, the last coordinate varying fastest\n")
-    for name, axis in zip(manipulator.task_names, table.axes):
+    for name, axis in zip(manipulator.task_names, (np.asarray(a) for a in table.axes)):
         out.write(f"# axis_{name}: {float(axis[0])!r} .. {float(axis[-1])!r}, step {float(axis[1] - axis[0])!r}\n")
     for values, error in errors.items():
         out.write(f"# interpolation_error_{values} (multilinear, at {error.evaluated} of {error.midpoints} cell "

@@ -10,6 +10,7 @@ returns per-pose flags (``converged``, ``within_stroke``) to be checked by the c
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._arrays import device_array
 from ._config import require_float64
@@ -76,6 +77,7 @@ def within_stroke(manipulator: AbstractManipulator, actuators):
 OUTPUT_RANGE_SLACK = 1e-12
 
 
+@eqx.filter_jit
 def within_output_range(manipulator: AbstractManipulator, tasks):
     """Whether task coordinates (..., n_task), m or rad, lie inside the output range: (...,) bool."""
     lower, upper = manipulator.output_range_bounds
@@ -209,10 +211,10 @@ def inverse_kinematics(
 
 def task_grid(manipulator: AbstractManipulator, points_per_axis: int):
     """A regular grid over the output range: (points_per_axis ** n_task, n_task)."""
-    lower, upper = manipulator.output_range_bounds
-    axes = [jnp.linspace(lo, hi, points_per_axis) for lo, hi in zip(lower, upper)]
-    mesh = jnp.meshgrid(*axes, indexing="ij")
-    return jnp.stack([m.ravel() for m in mesh], axis=-1)
+    bounds = np.asarray(manipulator.output_range, dtype=np.float64)  # on the host: no programs
+    axes = [np.linspace(lo, hi, points_per_axis) for lo, hi in bounds]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return device_array(np.stack([m.ravel() for m in mesh], axis=-1))
 
 
 def sample_tasks(manipulator: AbstractManipulator, key, n_poses: int):

@@ -109,8 +109,19 @@ def parameters_from_dict(values: dict, like: AbstractParameters) -> AbstractPara
     missing = [n for n in names if n not in values]
     if missing:
         raise JaxcalInputError(f"parameter {missing[0]!r} is missing")
-    _, unflatten = flatten_parameters(like)
-    return unflatten(device_array([float(values[n]) for n in names], jnp.float64))
+    return host_unflatten(like, np.asarray([float(values[n]) for n in names], dtype=np.float64))
+
+
+def host_unflatten(like: AbstractParameters, flat) -> AbstractParameters:
+    """The parameters pytree of ``like``'s structure holding the flat vector ``flat``
+    (n_params,) (a NumPy array), built on the host: each leaf a transfer, no compiled program
+    (the ``unflatten`` of :func:`flatten_parameters` is a few, outside ``jit``)."""
+    leaves, treedef = jax.tree_util.tree_flatten(like)
+    sizes = np.cumsum([int(np.size(leaf)) for leaf in leaves])[:-1]
+    parts = np.split(np.asarray(flat, dtype=np.float64), sizes)
+    return jax.tree_util.tree_unflatten(
+        treedef, [device_array(part.reshape(np.shape(leaf))) for part, leaf in zip(parts, leaves)]
+    )
 
 
 def parameter_indices(params: AbstractParameters, selection) -> tuple:

@@ -300,19 +300,29 @@ def _instrument_frame(path) -> bool:
 
 
 def compensate(args) -> None:
-    import jax.numpy as jnp
+    import jax
     import numpy as np
 
     import jaxcal
+    from .._arrays import device_array
+    from .._data import pose_bucket
     from .._io import check_output_path, commands_csv, write_atomic
 
     manipulator = model(args)
     check_output_path(args.out, args.force)
     params = jaxcal.read_parameters(args.params, manipulator)
     targets = jaxcal.read_targets(args.targets, manipulator)
-    ik = jaxcal.inverse_kinematics(manipulator, params, jnp.asarray(targets))
-    reachable = np.asarray(ik.converged & ik.within_stroke)
-    in_range = np.asarray(jaxcal.within_output_range(manipulator, jnp.asarray(targets)))
+    # Computed for the targets padded to their bucket (copies of the first, dropped after):
+    # a file of another length in the same bucket reuses the programs.
+    count = targets.shape[0]
+    padded = device_array(np.concatenate([targets, np.repeat(targets[:1], pose_bucket(count) - count, axis=0)]))
+
+    def first(tree):
+        return jax.tree_util.tree_map(lambda a: np.asarray(a)[:count], tree)
+
+    ik = first(jaxcal.inverse_kinematics(manipulator, params, padded))
+    reachable = ik.converged & ik.within_stroke
+    in_range = first(jaxcal.within_output_range(manipulator, padded))
     if not reachable.any():
         raise ComputationFailed(
             f"none of the {targets.shape[0]} targets of {args.targets} is in the workspace of the calibrated "
@@ -321,7 +331,7 @@ def compensate(args) -> None:
     text = commands_csv(manipulator, targets, ik, in_range, {"parameters": args.params, "targets": args.targets})
     # What the compensation corrects: the errors the nominal commands would leave on the
     # machine the identified parameters describe.
-    correction = jaxcal.output_errors(manipulator, nominal_parameters_of(manipulator), params, jnp.asarray(targets))
+    correction = first(jaxcal.output_errors(manipulator, nominal_parameters_of(manipulator), params, padded))
     write_atomic(args.out, text, args.force)
     payload = {
         "model": manipulator.name,
@@ -337,6 +347,8 @@ def compensate(args) -> None:
 
 
 def export(args) -> None:
+    import numpy as np
+
     import jaxcal
     from .._io import check_output_path, parse_floats, table_csv, write_atomic
 
@@ -347,7 +359,7 @@ def export(args) -> None:
     if len(sizes) == 1:
         sizes = sizes[0]
     table = jaxcal.compensation_table(manipulator, params, sizes)
-    reachable = int(table.reachable.sum())
+    reachable = int(np.asarray(table.reachable).sum())
     if not reachable:
         raise ComputationFailed(f"no node of the grid is in the workspace of the calibrated model; {args.out} was not written")
     errors = {values: jaxcal.interpolation_error(manipulator, params, table, values)
