@@ -97,8 +97,8 @@ def design_poses(args) -> None:
     ik = inverse_kinematics(manipulator, nominal_parameters_of(manipulator), result.tasks)
     if not bool(np.all(np.asarray(ik.converged & ik.within_stroke))):
         raise ComputationFailed("the optimised plan has a pose the nominal inverse kinematics does not reach")
-    optimised = design.plan_indices(problem, result.tasks)
-    random_index = design.plan_indices(problem, result.start_tasks[0])
+    optimised = result.indices
+    random_index = jax.tree_util.tree_map(lambda a: a[0], result.start_indices)
     payload = {
         "model": manipulator.name,
         "dof": args.dof,

@@ -42,7 +42,7 @@ from .._arrays import device_array
 from .._errors import JaxcalError, JaxcalInputError
 from .._kinematics import inverse_kinematics, sample_tasks
 from ._design_problem import DesignProblem
-from ._indices import CRITERIA, check_criterion, plan_indices
+from ._indices import CRITERIA, PlanIndices, check_criterion, plan_indices
 
 #: Weight of the squared stroke violation (m^2) in the loss.
 STROKE_PENALTY = 1e6
@@ -123,6 +123,8 @@ class PlanOptimisation(eqx.Module):
     - `history`: (steps + 1, K) the criterion value of every start at every step (NaN where a
       step was not feasible).
     - `best_start`: which start gave ``tasks``.
+    - `indices`: the :class:`jaxcal.design.PlanIndices` of ``tasks``; `start_indices`: (K,)
+      those of the random starting plans (from the same compiled call: no second evaluation).
     """
 
     criterion: str = eqx.field(static=True)
@@ -134,6 +136,8 @@ class PlanOptimisation(eqx.Module):
     values: jax.Array
     history: jax.Array
     best_start: jax.Array
+    indices: PlanIndices
+    start_indices: PlanIndices
 
     @property
     def higher_is_better(self) -> bool:
@@ -182,9 +186,10 @@ def _optimise(problem, criterion, start_logits, steps, learning_rate):
     (_, _, best_logits, _), (losses, feasible) = jax.lax.scan(step, init, jnp.arange(steps + 1))
     plans = tasks_from_logits(problem.manipulator, best_logits)
     starts = tasks_from_logits(problem.manipulator, start_logits)
-    values = jax.vmap(lambda t: CRITERIA[criterion].pick(plan_indices(problem, t)))(jnp.concatenate([plans, starts]))
+    indices = jax.vmap(lambda t: plan_indices(problem, t))(jnp.concatenate([plans, starts]))
     count = start_logits.shape[0]
-    return plans, values[:count], losses, feasible[0], values[count:]
+    best, first = jax.tree_util.tree_map(lambda a: a[:count], indices), jax.tree_util.tree_map(lambda a: a[count:], indices)
+    return plans, losses, feasible[0], best, first
 
 
 def _history_values(criterion, losses):
@@ -228,22 +233,24 @@ def optimise_plan(
         raise JaxcalInputError(f"learning_rate must be a positive number, got {learning_rate!r}")
     if start_tasks is None:
         start_tasks = random_plans(problem.manipulator, jax.random.PRNGKey(0) if key is None else key, starts, n_poses)
-    start_tasks = jnp.asarray(start_tasks, dtype=jnp.float64)
+    start_tasks = device_array(start_tasks, jnp.float64)
     n_task = len(problem.manipulator.task_components)
     if start_tasks.ndim != 3 or start_tasks.shape[1:] != (n_poses, n_task):
         raise JaxcalInputError(f"start_tasks must have shape (K, {n_poses}, {n_task}), got {tuple(start_tasks.shape)}")
     logits = logits_from_tasks(problem.manipulator, start_tasks)
-    plans, values, losses, start_ok, start_values = _optimise(
+    # Read on the host: picking the best plan and its indices needs no compiled slices.
+    plans, losses, start_ok, indices, start_indices = jax.device_get(_optimise(
         problem, criterion, logits, int(steps), device_array(learning_rate, jnp.float64)
-    )
-    if not bool(jnp.all(start_ok)):
+    ))
+    values, start_values = CRITERIA[criterion].pick(indices), CRITERIA[criterion].pick(start_indices)
+    if not bool(np.all(start_ok)):
         raise JaxcalError(
             f"some random starting plan of {problem.manipulator.name} has a pose outside the stroke or the "
             "working mode: its output range is not entirely reachable"
         )
     higher = CRITERIA[criterion].higher_is_better
-    best = jnp.argmax(values) if higher else jnp.argmin(values)
+    best = int(np.argmax(values) if higher else np.argmin(values))
     return PlanOptimisation(
         criterion, plans[best], values[best], start_tasks, start_values, plans, values,
-        _history_values(criterion, losses), best,
+        _history_values(criterion, losses), best, jax.tree_util.tree_map(lambda a: a[best], indices), start_indices,
     )
