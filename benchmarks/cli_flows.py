@@ -23,6 +23,9 @@ import sys
 import tempfile
 
 MODELS = ("3prs", "hexapod", "ru-pus-prs")
+#: The simulation seed of each file (seeds whose calibration converges on every model; as in
+#: tests/test_compile_budget.py).
+SEEDS = {40: 1, 47: 2}
 DEFAULT_OUT = os.path.dirname(os.path.abspath(__file__))
 _TIME = re.compile(r"^CPU (?P<user>[\d.]+) (?P<system>[\d.]+) (?P<wall>[\d.]+)$", re.MULTILINE)
 
@@ -56,7 +59,7 @@ def run(out: str) -> dict:
     for model in MODELS:
         for poses in (40, 47):
             subprocess.run(
-                [jaxcal, "simulate", "--model", model, "--dof", "6", "--poses", str(poses), "--seed", str(poses),
+                [jaxcal, "simulate", "--model", model, "--dof", "6", "--poses", str(poses), "--seed", str(SEEDS[poses]),
                  "--out", f"{model}-{poses}.csv", "--truth", f"{model}-{poses}-truth.json"],
                 cwd=work, check=True, capture_output=True, env=dict(os.environ, JAXCAL_CACHE_DIR="off"),
             )
