@@ -12,7 +12,9 @@ measurement model's standard deviations (default 5 um and 2e-5 rad).
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from ._arrays import device_array
 from ._data import CalibrationData
 from ._jacobian import predict_measurements
 from ._kinematics import inverse_kinematics, sample_tasks
@@ -24,6 +26,17 @@ from ._parameters import AbstractParameters, flatten_parameters, parameter_units
 LENGTH_ERROR = 1e-4
 #: Default standard deviation of angle errors, rad.
 ANGLE_ERROR = 1e-3
+
+
+def keys_from_seed(seed: int, count: int = 2) -> tuple:
+    """``count`` independent ``jax.random`` keys, ``jax.random.split(jax.random.PRNGKey(seed))``,
+    in one compiled program whatever the seed (run op by op, four programs)."""
+    return _split_seed(device_array(np.int64(seed)), int(count))
+
+
+@eqx.filter_jit
+def _split_seed(seed, count: int) -> tuple:
+    return tuple(jax.random.split(jax.random.PRNGKey(seed), count))
 
 
 @eqx.filter_jit

@@ -113,3 +113,43 @@ def test_every_method_shares_the_identification_program(measurement_files, capsy
         code, _, _ = run_cli(capsys, "calibrate", path, "--model", "3prs", "--method", "ls", "--out", folder / "ls.json")
     assert code == 0
     assert least_squares == [], least_squares
+
+
+#: Programs of the other commands on the 3-PRS, from a cleared cache (measured when set:
+#: simulate 7, evaluate 3, compensate 4, export 4, design poses 13).
+COMMAND_BUDGET = {"simulate": 8, "evaluate": 4, "compensate": 5, "export": 5, "design poses": 15}
+
+
+def test_the_other_commands_build_few_programs(measurement_files, capsys):
+    folder, files = measurement_files
+    jax.clear_caches()
+    truth = folder / "3prs-40-truth.json"
+    calibrated = folder / "3prs-40.json"
+    if not calibrated.exists():
+        code, _, _ = run_cli(capsys, "calibrate", files["3prs", 40], "--model", "3prs", "--out", calibrated)
+        assert code == 0
+    targets = folder / "targets.csv"
+    targets.write_text("z[m],alpha[rad],beta[rad]\n-0.23,0.01,0.02\n-0.22,-0.05,0.1\n-0.25,0.2,-0.1\n")
+    flows = {
+        "simulate": ["simulate", "--model", "3prs", "--dof", "5", "--poses", 30, "--seed", 3,
+                     "--out", folder / "s.csv", "--truth", folder / "s.json"],
+        "evaluate": ["evaluate", "--model", "3prs", "--params", calibrated, "--truth", truth],
+        "compensate": ["compensate", "--model", "3prs", "--params", calibrated, "--targets", targets,
+                       "--out", folder / "commands.csv"],
+        "export": ["export", "--model", "3prs", "--params", calibrated, "--grid", 4, "--out", folder / "table.csv"],
+        "design poses": ["design", "poses", "--model", "3prs", "--dof", "6", "--poses", 11, "--steps", 3,
+                         "--starts", 2, "--out", folder / "plan.csv"],
+    }
+    counts = {}
+    for name, argv in flows.items():
+        with programs_built() as built:
+            code, _, err = run_cli(capsys, *argv)
+        assert code == 0, (name, err)
+        counts[name] = list(built)
+    over = {name: names for name, names in counts.items() if not 0 < len(names) <= COMMAND_BUDGET[name]}
+    assert not over, over
+    # Nothing op by op: every program is a function of jaxcal's, not a single primitive.
+    primitives = {name: [n for n in names if n in ("jit(multiply)", "jit(add)", "jit(stage)", "jit(concatenate)",
+                                                   "jit(reshape)", "jit(broadcast_in_dim)")]
+                  for name, names in counts.items()}
+    assert not any(primitives.values()), primitives

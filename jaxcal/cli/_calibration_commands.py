@@ -4,8 +4,9 @@ import os
 import sys
 
 from .._errors import JaxcalInputError
-from ._common import ComputationFailed, emit, error_line, model
 from .._manipulator import nominal_parameters_of
+from .._simulation import keys_from_seed
+from ._common import ComputationFailed, emit, error_line, model
 
 
 def check_simulation_options(args) -> None:
@@ -53,7 +54,7 @@ def simulate(args) -> None:
     if args.blunders > args.poses:
         raise JaxcalInputError(f"--blunders {args.blunders} is more than the {args.poses} poses")
     frames = simulation_frames(args, manipulator)
-    error_key, data_key = jax.random.split(jax.random.PRNGKey(args.seed))
+    error_key, data_key = keys_from_seed(args.seed)
     true = jaxcal.perturb_parameters(nominal_parameters_of(manipulator), error_key, args.length_error, args.angle_error)
     settings = {"poses": args.poses, "dof": args.dof}
     if frames is None:

@@ -3,8 +3,9 @@ studies (:mod:`jaxcal.design`) on the command line."""
 
 
 from .._errors import JaxcalInputError
-from ._common import ComputationFailed, emit, model
 from .._manipulator import nominal_parameters_of
+from .._simulation import keys_from_seed
+from ._common import ComputationFailed, emit, model
 
 #: Plan sizes of the random plans the Monte Carlo of ``--validate`` compares with, as
 #: multiples of the optimised plan's N.
@@ -92,10 +93,10 @@ def design_poses(args) -> None:
         raise JaxcalInputError(f"--validate takes T >= 50 trials, got {args.validate}")
     _check_plan_size(manipulator, args.dof, args.poses)
     problem = design.design_problem(manipulator, dof=args.dof)
-    optimisation_key, validation_key = jax.random.split(jax.random.PRNGKey(args.seed))
+    optimisation_key, validation_key = keys_from_seed(args.seed)
     result = design.optimise_plan(problem, args.poses, args.criterion, args.steps, args.starts, optimisation_key)
     ik = inverse_kinematics(manipulator, nominal_parameters_of(manipulator), result.tasks)
-    if not bool(np.all(np.asarray(ik.converged & ik.within_stroke))):
+    if not bool(np.all(np.asarray(ik.converged) & np.asarray(ik.within_stroke))):
         raise ComputationFailed("the optimised plan has a pose the nominal inverse kinematics does not reach")
     optimised = result.indices
     random_index = jax.tree_util.tree_map(lambda a: a[0], result.start_indices)
@@ -239,7 +240,7 @@ def _simulate_plan(args) -> None:
             "inside its stroke"
         )
     # The keys as in jaxcal simulate: the same seed, the same machine.
-    error_key, data_key = jax.random.split(jax.random.PRNGKey(args.seed))
+    error_key, data_key = keys_from_seed(args.seed)
     true = jaxcal.perturb_parameters(nominal_parameters_of(manipulator), error_key, args.length_error, args.angle_error)
     data, ok = design.measurements_at(manipulator, true, measurement, jax.random.split(data_key)[1], ik.actuators)
     if not bool(ok):

@@ -1,9 +1,8 @@
 """``jaxcal models``, ``params``, ``fk`` and ``identifiability``: what a model is."""
 
-
 from .._errors import JaxcalError, JaxcalInputError
-from ._common import ComputationFailed, emit, model
 from .._manipulator import nominal_parameters_of
+from ._common import ComputationFailed, emit, model
 
 
 def models(args) -> None:

@@ -37,7 +37,9 @@ covariance is propagated through (:func:`jaxcal.design.predicted_error`).
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from .._arrays import device_array
 from .._config import require_float64
 from .._errors import JaxcalInputError
 from .._identifiability import resolve_identified
@@ -196,11 +198,14 @@ def design_problem(
     if targets.ndim != 2:
         raise JaxcalInputError("targets must be a batch (M, n_task)")
     params = nominal_parameters_of(manipulator)
-    reference, ok = weighted_plan_jacobian(manipulator, params, measurement, index, targets)
-    if not bool(jnp.all(ok)):
+    # The checks and the column scale on the host: no program of their own.
+    reference, ok = jax.device_get(weighted_plan_jacobian(manipulator, params, measurement, index, targets))
+    if not np.all(ok):
         raise JaxcalInputError(f"the kinematics of {manipulator.name} fail at some target of the output range")
-    scale = jnp.linalg.norm(reference, axis=0) / jnp.sqrt(targets.shape[0])
-    if not bool(jnp.all(scale > 0)):
+    scale = np.linalg.norm(reference, axis=0) / np.sqrt(targets.shape[0])
+    if not np.all(scale > 0):
         raise JaxcalInputError("an identified parameter has no effect at any target: it cannot be identified")
-    problem = DesignProblem(manipulator, measurement, index, params, scale, targets, jnp.zeros((0, 6, len(index))))
+    problem = DesignProblem(
+        manipulator, measurement, index, params, device_array(scale), targets, device_array(np.zeros((0, 6, len(index))))
+    )
     return with_geometry(problem, manipulator)

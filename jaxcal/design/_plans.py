@@ -146,12 +146,14 @@ class PlanOptimisation(eqx.Module):
     @property
     def random_best(self):
         """The best criterion value among the K random starting plans."""
-        return jnp.max(self.start_values) if self.higher_is_better else jnp.min(self.start_values)
+        xp = jnp if isinstance(self.start_values, jax.core.Tracer) else np  # concrete: on the host
+        return xp.max(self.start_values) if self.higher_is_better else xp.min(self.start_values)
 
     @property
     def random_median(self):
         """The median criterion value of the K random starting plans: a typical random plan."""
-        return jnp.median(self.start_values)
+        xp = jnp if isinstance(self.start_values, jax.core.Tracer) else np
+        return xp.median(self.start_values)
 
 
 @eqx.filter_jit
