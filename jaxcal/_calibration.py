@@ -39,7 +39,9 @@ class CalibrationResult(eqx.Module):
     - `choice`: the :class:`jaxcal.ParameterChoice` behind it (None when given, and for LS).
     - `pilot`: the pilot identification (TSVD at the numerical rank at the start) of RE and
       TSVD, whose estimate the bias of the regularised one is measured against; None for LS.
-    - `first_stage`: the first stage's :class:`jaxcal.IdentificationResult`, or None.
+    - `first_stage`: the first stage's :class:`jaxcal.IdentificationResult`, or None (its
+      coordinates are the second stage's, those it leaves out held at their reference).
+    - `first_stage_parameters`: how many parameters the first stage identified, or None.
     - `warnings`: what the user should know (tuple of one-line str; see the module docstring).
     """
 
@@ -52,6 +54,7 @@ class CalibrationResult(eqx.Module):
     pilot: IdentificationResult = None
     first_stage: IdentificationResult = None
     warnings: tuple = eqx.field(static=True, default=())
+    first_stage_parameters: int = eqx.field(static=True, default=None)
 
     @property
     def params(self):
@@ -105,7 +108,7 @@ def unseen_directions(problem: CalibrationProblem) -> list:
     return [_combination(item) for item in report.unidentifiable]
 
 
-def calibration_warnings(problem, method, choice, first_stage) -> tuple:
+def calibration_warnings(problem, method, choice, first_stage, first_stage_parameters=None) -> tuple:
     """The warnings of a calibration (see the module docstring)."""
     warnings = []
     unseen = unseen_directions(problem)
@@ -132,7 +135,7 @@ def calibration_warnings(problem, method, choice, first_stage) -> tuple:
         )
     if first_stage is not None and not bool(first_stage.converged):
         warnings.append(
-            f"the first stage (TSVD on the {len(first_stage.coordinates)} parameters the nominal geometry shows) "
+            f"the first stage (TSVD on the {first_stage_parameters} parameters the nominal geometry shows) "
             f"ended with {status_names(first_stage.status)}: the second stage starts from its best iterate"
         )
     return tuple(warnings)
@@ -175,6 +178,7 @@ def calibrate(
         # Each re-weighting costs a few updates (see jaxcal._robust).
         options.setdefault("max_iterations", ROBUST_MAX_ITERATIONS)
     staged = second_stage(problem, **options)
+    first_count = problem.n_identified if staged.first_stage is not None else None
     problem = staged.problem
     choice, pilot_result = None, None
     if method == "ls":
@@ -188,7 +192,7 @@ def calibrate(
     identification = identify(problem, make_solver(method, value), **options)
     result = CalibrationResult(
         identification, problem, method, value, None if choice is None else rule, choice, pilot_result,
-        staged.first_stage, calibration_warnings(problem, method, choice, staged.first_stage),
+        staged.first_stage, calibration_warnings(problem, method, choice, staged.first_stage, first_count), first_count,
     )
     if throw:
         raise_if_failed(identification, f"calibration ({method})")

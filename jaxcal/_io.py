@@ -879,7 +879,7 @@ def result_payload(problem, calibration, uncertainty, lines=None, **sources) -> 
     first = calibration.first_stage
     if first is not None:
         diagnostics["first_stage"] = {
-            "identified": len(first.coordinates),
+            "identified": calibration.first_stage_parameters,
             "status": str(status_names(first.status)),
             "converged": bool(first.converged),
             "iterations": int(first.iterations),

@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._arrays import device_array
 from ._config import require_float64
 from ._data import CalibrationData
 from ._errors import JaxcalInputError
@@ -94,14 +95,14 @@ def _check_data(manipulator, measurement, data):
 WARM_START_NEWTON = NewtonOptions(max_iterations=20)
 
 
-def _weighted_rows(manipulator, measurement, data, params, identified, configurations):
+def _weighted_rows(manipulator, measurement, data, params, identified, configurations, column_mask):
     newton = NewtonOptions() if configurations is None else WARM_START_NEWTON
     jac = identification_jacobian(
         manipulator, params, data.actuators, measurement, identified, configurations, newton
     )
     weights = measurement.weights[None, :] * data.row_weights[:, None]
     residual = ((data.measured - jac.prediction) * weights).reshape(-1)
-    jacobian = (jac.jacobian * weights[:, :, None]).reshape(residual.shape[0], -1)
+    jacobian = (jac.jacobian * weights[:, :, None]).reshape(residual.shape[0], -1) * column_mask
     return jacobian, residual, jnp.all(jac.converged), jac.configuration
 
 
@@ -180,10 +181,12 @@ def _datum_rows(manipulator, identified, reference, jacobian, column_scale):
 
 
 @eqx.filter_jit
-def _start_of(manipulator, measurement, data, identified, start, reference, prior_precision):
+def _start_of(manipulator, measurement, data, identified, start, reference, prior_precision, column_mask):
     """``(x_start (n,), column scale D (n,), datum rows (k, n) or None, the Linearisation at
     the start)`` of a problem (see :class:`CalibrationProblem`): one compiled program."""
-    jacobian, residual, ok, configurations = _weighted_rows(manipulator, measurement, data, start, identified, None)
+    jacobian, residual, ok, configurations = _weighted_rows(
+        manipulator, measurement, data, start, identified, None, column_mask
+    )
     norms = jnp.linalg.norm(jacobian, axis=0)
     # A column with no effect at the start keeps the largest norm as its scale, so that it
     # stays at rounding level instead of being blown up to a unit column of noise.
@@ -196,7 +199,7 @@ def _start_of(manipulator, measurement, data, identified, start, reference, prio
     datum_rows = _datum_rows(manipulator, identified, reference, jacobian / column_scale, column_scale)
     prior_rows = None if prior_precision is None else prior_precision[index] / column_scale
     jacobian, residual = _with_prior_rows(jacobian / column_scale, residual, x, prior_rows, datum_rows)
-    return x, column_scale, datum_rows, Linearisation(jacobian, residual, ok, configurations)
+    return x, column_scale, datum_rows, Linearisation(jacobian * column_mask, residual, ok, configurations)
 
 
 class CalibrationProblem(eqx.Module):
@@ -226,6 +229,10 @@ class CalibrationProblem(eqx.Module):
       or an (n_params,) array of stds (``inf``: no prior), e.g. from
       :func:`jaxcal.prior_standard_deviations`: tolerances about the reference, MAP (see
       :mod:`jaxcal._prior`).
+    - `column_mask`: (n,) a 0 or 1 per identified parameter (all 1 by default). A 0 makes the
+      data blind to that parameter (its Jacobian column is zero): TSVD and ridge keep it at its
+      reference value. The first stage of :func:`jaxcal.second_stage` is posed this way in the
+      second stage's coordinates, so that both stages share their compiled programs.
 
     The manipulator and the measurement are static (hashable design values), so a problem
     passes through ``jax.jit`` and ``jax.vmap`` as its arrays alone.
@@ -244,7 +251,7 @@ class CalibrationProblem(eqx.Module):
     coordinates), `column_scale` ((n,) D), `initial` (the :class:`Linearisation` at the start),
     `robust` (a :class:`jaxcal.RobustLoss` or None), `prior_precision` ((n_params,) ``1 /
     sigma`` of every flat parameter, 0 where it has no prior, or None), `datum_rows` ((k, n)
-    or None).
+    or None), `column_mask` ((n,)).
     """
 
     manipulator: AbstractManipulator = eqx.field(static=True)
@@ -259,6 +266,7 @@ class CalibrationProblem(eqx.Module):
     robust: RobustLoss = eqx.field(static=True)
     prior_precision: jax.Array
     datum_rows: jax.Array
+    column_mask: jax.Array
 
     def __init__(
         self,
@@ -271,6 +279,7 @@ class CalibrationProblem(eqx.Module):
         second_stage="auto",
         robust=None,
         prior=None,
+        column_mask=None,
     ):
         require_float64()
         if not isinstance(manipulator, AbstractManipulator):
@@ -307,8 +316,19 @@ class CalibrationProblem(eqx.Module):
         self.manipulator, self.measurement, self.data, self.reference = manipulator, measurement, data, reference
         self.robust = check_robust(robust)
         self.prior_precision = prior_precision(reference, prior)
+        if column_mask is None:
+            column_mask = np.ones(len(self.identified))
+        if isinstance(column_mask, jax.core.Tracer):
+            self.column_mask = column_mask
+        else:
+            column_mask = np.asarray(column_mask, dtype=np.float64)
+            if column_mask.shape != (len(self.identified),) or not np.all((column_mask == 0) | (column_mask == 1)):
+                raise JaxcalInputError(
+                    f"column_mask must hold one 0 or 1 per identified parameter, shape ({len(self.identified)},)"
+                )
+            self.column_mask = device_array(column_mask)
         self.start, self.column_scale, self.datum_rows, self.initial = _start_of(
-            manipulator, measurement, data, self.identified, start, reference, self.prior_precision
+            manipulator, measurement, data, self.identified, start, reference, self.prior_precision, self.column_mask
         )
 
     def _prior_rows(self):
@@ -339,10 +359,11 @@ class CalibrationProblem(eqx.Module):
         """The weighted problem linearised at ``x``, forward kinematics warm-started from
         ``configurations`` (N, n_configuration) (the home configuration by default)."""
         jacobian, residual, ok, solved = _weighted_rows(
-            self.manipulator, self.measurement, self.data, self.parameters(x), self.identified, configurations
+            self.manipulator, self.measurement, self.data, self.parameters(x), self.identified, configurations,
+            self.column_mask,
         )
         jacobian, residual = _with_prior_rows(jacobian / self.column_scale, residual, x, self._prior_rows(), self.datum_rows)
-        return Linearisation(jacobian, residual, ok, solved)
+        return Linearisation(jacobian * self.column_mask, residual, ok, solved)
 
     # Bookkeeping.
 
@@ -370,7 +391,7 @@ class CalibrationProblem(eqx.Module):
         """The same problem (identified sets, reference, start) on other data."""
         return CalibrationProblem(
             self.manipulator, self.measurement, data, self.identified, self.parameters(self.start), self.reference,
-            self.second_stage, self.robust, self.prior_std,
+            self.second_stage, self.robust, self.prior_std, self.column_mask,
         )
 
     @property

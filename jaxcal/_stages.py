@@ -18,6 +18,12 @@ So, where a problem has a ``second_stage`` set (:func:`jaxcal.resolve_second_sta
    generic base set that keeps the first), the same reference (what regularisation pulls
    towards) and data, and the requested method runs on it.
 
+The first stage is posed in the second stage's coordinates, the parameters it leaves out
+masked (``column_mask``: their Jacobian columns zero, so TSVD keeps them at their reference
+values): the same identification, equal in exact arithmetic to the one on the smaller set, and
+both stages then run one compiled start and one compiled identification program, not two of
+each (the tracker's are its most expensive to compile: 4-5 s each on a 2-core machine).
+
 The second stage's problem is an ordinary :class:`jaxcal.CalibrationProblem`: its rules,
 identification, uncertainty and batches are those of any problem. Models whose nominal
 geometry hides nothing (the 3-PRS, the hexapod) have no second stage.
@@ -26,7 +32,9 @@ geometry hides nothing (the 3-PRS, the hexapod) have no second stage.
 from typing import NamedTuple
 
 import equinox as eqx
+import numpy as np
 
+from ._arrays import device_array
 from ._batch import identify_batch
 from ._identification import IdentificationResult, identify
 from ._parameters import AbstractParameters
@@ -43,14 +51,24 @@ class Staged(NamedTuple):
     first_stage: object
 
 
-def refined_problem(problem: CalibrationProblem, params: AbstractParameters) -> CalibrationProblem:
+def refined_problem(problem: CalibrationProblem, params: AbstractParameters, column_mask=None) -> CalibrationProblem:
     """The second stage's problem: ``problem``'s data, measurement, reference, robust loss and
-    prior, its ``second_stage`` set identified, starting at ``params``. Vmaps over problems and
+    prior, its ``second_stage`` set identified, starting at ``params``; ``column_mask`` as in
+    :class:`jaxcal.CalibrationProblem` (all columns by default). Vmaps over problems and
     params."""
     return CalibrationProblem(
         problem.manipulator, problem.measurement, problem.data, problem.second_stage,
         start=params, reference=problem.reference, second_stage=(), robust=problem.robust, prior=problem.prior_std,
+        column_mask=column_mask,
     )
+
+
+def first_stage_mask(problem: CalibrationProblem) -> np.ndarray:
+    """(n_second,) 1 for the second stage's parameters that ``problem`` identifies, 0 for the
+    others: the first stage posed in the second stage's coordinates (see the module
+    docstring)."""
+    first = set(problem.identified)
+    return np.asarray([1.0 if i in first else 0.0 for i in problem.second_stage])
 
 
 def first_stage_solver(problem: CalibrationProblem) -> TruncatedSVD:
@@ -64,18 +82,27 @@ def second_stage(problem: CalibrationProblem, **options) -> Staged:
     as it is."""
     if not problem.second_stage:
         return Staged(problem, None)
-    first = identify(problem, first_stage_solver(problem), **options)
+    posed = refined_problem(problem, problem.parameters(problem.start), first_stage_mask(problem))
+    first = identify(posed, first_stage_solver(posed), **options)
     return Staged(refined_problem(problem, first.params), first)
 
 
 @eqx.filter_jit
-def _refined_batch(problems, params):
-    return eqx.filter_vmap(refined_problem)(problems, params)
+def _refined_batch(problems, params, column_mask):
+    return eqx.filter_vmap(lambda problem, p: refined_problem(problem, p, column_mask))(problems, params)
+
+
+@eqx.filter_jit
+def _start_parameters(problems):
+    return eqx.filter_vmap(lambda problem: problem.parameters(problem.start))(problems)
 
 
 def second_stage_batch(problems: CalibrationProblem, **options) -> Staged:
-    """:func:`second_stage` for a batch of problems (leading axis B), in two compiled calls."""
+    """:func:`second_stage` for a batch of problems (leading axis B): the first stage posed
+    and the second built by one compiled program, the first stage run by the batch's."""
     if not problems.second_stage:
         return Staged(problems, None)
-    first: IdentificationResult = identify_batch(problems, first_stage_solver(problems), **options)
-    return Staged(_refined_batch(problems, first.params), first)
+    mask = device_array(first_stage_mask(problems))
+    posed = _refined_batch(problems, _start_parameters(problems), mask)
+    first: IdentificationResult = identify_batch(posed, first_stage_solver(posed), **options)
+    return Staged(_refined_batch(problems, first.params, device_array(np.ones(mask.shape))), first)
