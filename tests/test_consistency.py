@@ -78,6 +78,31 @@ def test_the_tracker_identifies_more_parameters_off_its_nominal_geometry():
     assert jaxcal.second_stage(three_prs).first_stage is None
 
 
+def test_the_first_stage_posed_in_the_second_stages_coordinates_is_the_first_sets_identification():
+    # The first stage runs on the 35 parameters with the 6 it leaves out masked (zero columns):
+    # the same iterates as TSVD on the 29 themselves (to rounding), those 6 held at their
+    # reference, and the same stopping point.
+    problem, _ = _exact_case("ru-pus-prs", 6, 0)
+    direct = jaxcal.identify(problem, jaxcal.TruncatedSVD(problem.numerical_rank()))
+    first = jaxcal.second_stage(problem).first_stage
+    assert first.coordinates.shape == (35,) and int(first.iterations) == int(direct.iterations)
+    assert str(jaxcal.status_names(first.status)) == str(jaxcal.status_names(direct.status))
+    moved, _ = jaxcal.flatten_parameters(first.params)
+    alone, _ = jaxcal.flatten_parameters(direct.params)
+    reference, _ = jaxcal.flatten_parameters(problem.reference)
+    np.testing.assert_allclose(moved, alone, rtol=0, atol=1e-12)  # m and rad
+    left_out = [i for i in problem.second_stage if i not in problem.identified]
+    np.testing.assert_allclose(np.asarray(moved)[left_out], np.asarray(reference)[left_out], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(float(first.final_residual_norm), float(direct.final_residual_norm), rtol=1e-9)
+
+
+def test_a_column_mask_of_the_wrong_size_or_values_is_refused():
+    problem, _ = _exact_case("3prs", 6, 0)
+    for mask in (np.ones(3), np.full(problem.n_identified, 0.5)):
+        with pytest.raises(jaxcal.JaxcalInputError, match="column_mask must hold one 0 or 1 per identified parameter"):
+            jaxcal.CalibrationProblem(problem.manipulator, problem.measurement, problem.data, column_mask=mask)
+
+
 @pytest.mark.parametrize("seed", SEEDS)
 def test_five_dof_least_squares_on_the_tracker_warns_of_what_it_cannot_see(seed):
     manipulator = jaxcal.get_model("ru-pus-prs")
