@@ -5,6 +5,10 @@ With jax 0.10, ``jnp.asarray(numpy_array)`` outside ``jit`` compiles a small pro
 array, a second program for every function it reaches. :func:`device_array` transfers instead:
 the value NumPy makes of it, as it is, strongly typed. JAX arrays and tracers pass through,
 converted only where their dtype differs, so it is safe inside traced code as well.
+
+:func:`array_namespace` is the other half: small reductions over results (a status, a rank,
+a maximum) read on the host with NumPy when the values are concrete, with ``jax.numpy`` when
+they are traced, so that reading a result compiles nothing.
 """
 
 import jax
@@ -18,3 +22,9 @@ def device_array(value, dtype=None) -> jax.Array:
     if isinstance(value, jax.Array):
         return value if dtype is None or value.dtype == dtype else jnp.asarray(value, dtype=dtype)
     return jax.device_put(np.asarray(value, dtype=dtype))
+
+
+def array_namespace(*trees):
+    """``jax.numpy`` where any leaf of ``trees`` is traced, else ``numpy``."""
+    leaves = jax.tree_util.tree_leaves(trees)
+    return jnp if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves) else np

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._arrays import array_namespace
 from ._kinematics import forward_kinematics, inverse_kinematics
 from ._manipulator import AbstractManipulator
 from ._parameters import AbstractParameters
@@ -47,9 +48,8 @@ class OutputErrors(eqx.Module):
     def statistics(self) -> "OutputErrorStatistics":
         """Maximum and mean of each error over the targets that are ok (computed on the host
         for concrete errors, with no compiled program; traced inside a trace)."""
-        if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(self)):
-            return _statistics(self, jnp)
-        return _statistics(jax.tree_util.tree_map(np.asarray, self), np)
+        xp = array_namespace(self)
+        return _statistics(jax.tree_util.tree_map(xp.asarray, self), xp)
 
 
 class OutputErrorStatistics(eqx.Module):
@@ -75,9 +75,7 @@ class OutputErrorStatistics(eqx.Module):
 
     @property
     def all_targets_ok(self):
-        if isinstance(self.n_failed, jax.core.Tracer):
-            return self.n_failed == 0
-        return np.asarray(self.n_failed) == 0  # read on the host: no compiled comparison
+        return array_namespace(self.n_failed).asarray(self.n_failed) == 0  # concrete: on the host
 
     def as_dict(self) -> dict:
         """JSON-ready floats (one evaluation): errors in m and rad, keys with their units."""

@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._arrays import array_namespace
 from ._errors import IdentificationError, JaxcalInputError
 from ._identifiability import RANK_RTOL
 from ._methods import DEFAULT_DIVERGENCE_FACTOR, DEFAULT_MAX_ITERATIONS, DEFAULT_STEP_TOLERANCE
@@ -117,21 +118,16 @@ class IdentificationResult(eqx.Module):
     def rank(self):
         """Numerical rank of the last linearisation (singular values above ``RANK_RTOL`` times
         the largest)."""
-        s = self.final.singular_values
-        if isinstance(s, jax.core.Tracer):
-            return jnp.sum(s > RANK_RTOL * s[..., :1], axis=-1)
-        s = np.asarray(s)
-        return np.sum(s > RANK_RTOL * s[..., :1], axis=-1)
+        xp = array_namespace(self.final.singular_values)
+        s = xp.asarray(self.final.singular_values)
+        return xp.sum(s > RANK_RTOL * s[..., :1], axis=-1)
 
 
 def _status_in(status, *items):
     """Whether ``status`` (a :class:`RESULTS` item or batch) is one of ``items``: a NumPy bool
     array for concrete results (read on the host, no compiled comparison), traced otherwise."""
-    value = status._value
-    if isinstance(value, jax.core.Tracer):
-        hits = [value == item._value for item in items]
-        return hits[0] if len(hits) == 1 else jnp.any(jnp.stack(hits), axis=0)
-    return np.isin(np.asarray(value), [int(item._value) for item in items])
+    xp = array_namespace(status._value)
+    return xp.isin(xp.asarray(status._value), np.asarray([int(item._value) for item in items]))
 
 
 class _State(eqx.Module):

@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .._arrays import device_array
+from .._arrays import array_namespace, device_array
 from .._errors import JaxcalError, JaxcalInputError
 from .._kinematics import inverse_kinematics, sample_tasks
 from ._design_problem import DesignProblem
@@ -146,13 +146,13 @@ class PlanOptimisation(eqx.Module):
     @property
     def random_best(self):
         """The best criterion value among the K random starting plans."""
-        xp = jnp if isinstance(self.start_values, jax.core.Tracer) else np  # concrete: on the host
+        xp = array_namespace(self.start_values)  # concrete: on the host
         return xp.max(self.start_values) if self.higher_is_better else xp.min(self.start_values)
 
     @property
     def random_median(self):
         """The median criterion value of the K random starting plans: a typical random plan."""
-        xp = jnp if isinstance(self.start_values, jax.core.Tracer) else np
+        xp = array_namespace(self.start_values)
         return xp.median(self.start_values)
 
 
