@@ -19,7 +19,9 @@ import jax.numpy as jnp
 
 from ._data import CalibrationData
 from ._errors import JaxcalInputError
-from ._identification import IdentificationOptions, IdentificationResult, identification_loop
+from ._identification import (
+    IdentificationOptions, IdentificationResult, host_loop_identification, identification_loop, is_traced,
+)
 from ._manipulator import nominal_parameters_of
 from ._methods import DEFAULT_DIVERGENCE_FACTOR, DEFAULT_MAX_ITERATIONS, DEFAULT_STEP_TOLERANCE
 from ._problem import CalibrationProblem
@@ -30,13 +32,27 @@ _options = IdentificationOptions.checked
 
 
 @eqx.filter_jit
-def _sweep(problem, solvers, options):
+def _sweep_program(problem, solvers, options):
     return eqx.filter_vmap(lambda solver: identification_loop(problem, solver, options))(solvers)
 
 
 @eqx.filter_jit
-def _identify_batch(problems, solvers, options):
+def _identify_batch_program(problems, solvers, options):
     return eqx.filter_vmap(lambda problem, solver: identification_loop(problem, solver, options))(problems, solvers)
+
+
+# Concrete batches loop on the host (see jaxcal._identification): their Jacobian is the
+# problem's own compiled program, vmapped over the lanes.
+def _sweep(problem, solvers, options):
+    if is_traced(problem, solvers):
+        return _sweep_program(problem, solvers, options)
+    return host_loop_identification(problem, solvers, options, axes=(None, 0))
+
+
+def _identify_batch(problems, solvers, options):
+    if is_traced(problems, solvers):
+        return _identify_batch_program(problems, solvers, options)
+    return host_loop_identification(problems, solvers, options, axes=(0, 0))
 
 
 def sweep(

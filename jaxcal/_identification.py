@@ -4,9 +4,18 @@ As in the reference study: starting from the nominal parameters, each iteration 
 problem linearised at the current parameters for an update of the identified coordinates
 with LS, RE or TSVD (:mod:`jaxcal._solvers`, which also explains how RE and TSVD keep
 regularising the total deviation from the reference), and applies it. The problem, its
-coordinates and its first linearisation are a :class:`jaxcal.CalibrationProblem`. All in one
-``lax.while_loop``, so an identification jit-compiles and vmaps (over solver parameters, data
-sets or error draws).
+coordinates and its first linearisation are a :class:`jaxcal.CalibrationProblem`.
+
+The loop is written once (start, update, end) and driven in one of two ways, with the same
+iterates and result: under a trace (inside ``jax.jit``, ``jax.vmap`` or ``jax.grad``) as one
+``lax.while_loop`` (:func:`identification_loop`), so an identification jit-compiles and vmaps
+(over solver parameters, data sets or error draws); called with concrete arrays, on the host
+(:func:`host_loop_identification`), each update one call of the problem's compiled Jacobian
+program, the one its start ran, and of a small update program. The Jacobian is by far the
+largest program to compile (the tracker's: 4-5 s on a 2-core machine), and the host loop
+compiles it once for the problem's start, every update, both stages and every method, where
+one loop program would compile it again; the loop's cost on the host is one small transfer
+per update.
 
 It stops with one of the :class:`RESULTS`:
 
@@ -144,6 +153,8 @@ class _State(eqx.Module):
     step_history: jax.Array
     weights: jax.Array
     best_weights: jax.Array
+    initial_step: LinearStep
+    initial_norm: jax.Array
 
 
 _RUNNING, _DIVERGED, _KINEMATICS_FAILED = 0, 1, 2
@@ -171,101 +182,116 @@ class IdentificationOptions(NamedTuple):
         return cls(int(max_iterations), np.float64(step_tolerance), np.float64(divergence_factor))
 
 
-@eqx.filter_jit
-def identification_loop(problem, solver, options: IdentificationOptions) -> "IdentificationResult":
-    """The compiled identification of ``problem`` with ``solver`` (what :func:`identify`
-    runs, without the argument checks): jit- and vmap-compatible."""
-    max_iterations, step_tolerance, divergence_factor = options
-    nan = jnp.asarray(jnp.nan)
-    scale = problem.column_scale
+def _step_size(problem, step):
+    return jnp.max(jnp.abs(step.step / problem.column_scale))
+
+
+def _pose_weights(problem, linearisation):
+    row_weights = problem.data.row_weights
+    if problem.robust is None:
+        return (row_weights > 0).astype(linearisation.residual.dtype)
+    return data_residual_weights(problem.robust, linearisation.residual, row_weights, problem.measurement.dof)
+
+
+def _solve(problem, solver, linearisation, weights, x):
+    """``(step, weighted residual norm)`` of the linearisation under the robust weights."""
+    if problem.robust is None:
+        jacobian, residual = linearisation.jacobian, linearisation.residual
+    else:
+        jacobian, residual = reweighted(linearisation.jacobian, linearisation.residual, weights, problem.measurement.dof)
+    return solver.solve(jacobian, residual, x), jnp.linalg.norm(residual)
+
+
+def _keep_going(problem, state, options):
+    max_iterations, step_tolerance, _ = options
+    size = _step_size(problem, state.step)
+    return (state.broke_down == _RUNNING) & (state.k < max_iterations) & (size > step_tolerance) & jnp.isfinite(size)
+
+
+def _next_point(problem, state, options):
+    """Where the next linearisation is: the updated iterate, or the accepted one of a lane that
+    has stopped (under vmap the loop runs every lane until the last one stops; a stopped lane
+    linearises at its accepted iterate, where forward kinematics converges at once from its
+    configurations, not again at a point where it failed)."""
+    return jnp.where(_keep_going(problem, state, options), state.x + state.step.step, state.x)
+
+
+def _begin(problem, solver, options):
+    """``(state, keep going, next point)`` at the problem's start."""
+    max_iterations = options[0]
     initial = problem.initial
-    robust, dof, row_weights = problem.robust, problem.measurement.dof, problem.data.row_weights
-
-    def step_size(step):
-        return jnp.max(jnp.abs(step.step / scale))
-
-    def weights_at(linearisation):
-        if robust is None:
-            return (row_weights > 0).astype(initial.residual.dtype)
-        return data_residual_weights(robust, linearisation.residual, row_weights, dof)
-
-    def solve(linearisation, weights, x):
-        """``(step, weighted residual norm)`` of the linearisation under the robust weights."""
-        if robust is None:
-            jacobian, residual = linearisation.jacobian, linearisation.residual
-        else:
-            jacobian, residual = reweighted(linearisation.jacobian, linearisation.residual, weights, dof)
-        return solver.solve(jacobian, residual, x), jnp.linalg.norm(residual)
-
-    weights0 = weights_at(initial)
-    step0, norm0 = solve(initial, weights0, problem.start)
-
-    def keep_going(state):
-        size = step_size(state.step)
-        return (state.broke_down == _RUNNING) & (state.k < max_iterations) & (size > step_tolerance) & jnp.isfinite(size)
-
-    def body(state):
-        # Under vmap the loop runs every lane until the last one stops, and the lanes that have
-        # stopped are computed and thrown away: they linearise at their accepted iterate, where
-        # forward kinematics converges at once from its configurations (not again at a point
-        # where it failed, for as many Newton iterations as it allows).
-        x = jnp.where(keep_going(state), state.x + state.step.step, state.x)
-        linearisation = problem.linearise(x, state.linearisation.configurations)
-        step, norm = solve(linearisation, state.weights, x)
-        weights = state.weights
-        if robust is not None:
-            # Settled under the weights in force: re-weight from this iterate, solve again.
-            settle = step_size(step) <= REWEIGHT_TOLERANCE
-            weights = jnp.where(settle, weights_at(linearisation), state.weights)
-            again, again_norm = solve(linearisation, weights, x)
-            step = jax.tree_util.tree_map(lambda a, b: jnp.where(settle, a, b), again, step)
-            norm = jnp.where(settle, again_norm, norm)
-        kinematics_failed = ~linearisation.converged
-        blew_up = ~jnp.isfinite(norm) | (norm > divergence_factor * norm0)
-        broke_down = jnp.where(kinematics_failed, _KINEMATICS_FAILED, jnp.where(blew_up, _DIVERGED, _RUNNING))
-        accept = broke_down == _RUNNING
-        better = accept & (norm < state.best_norm)
-
-        def choose(condition, new, old):
-            return jax.tree_util.tree_map(lambda a, b: jnp.where(condition, a, b), new, old)
-
-        k = state.k + accept
-        return _State(
-            x=jnp.where(accept, x, state.x),
-            linearisation=choose(accept, linearisation, state.linearisation),
-            step=choose(accept, step, state.step),
-            norm=jnp.where(accept, norm, state.norm),
-            k=k,
-            broke_down=broke_down,
-            best_x=jnp.where(better, x, state.best_x),
-            best_norm=jnp.where(better, norm, state.best_norm),
-            best_step=choose(better, step, state.best_step),
-            residual_history=jnp.where(accept, state.residual_history.at[k].set(norm), state.residual_history),
-            step_history=jnp.where(
-                accept, state.step_history.at[state.k].set(step_size(state.step)), state.step_history
-            ),
-            weights=jnp.where(accept, weights, state.weights),
-            best_weights=jnp.where(better, weights, state.best_weights),
-        )
-
-    start_broke = jnp.where(~initial.converged, _KINEMATICS_FAILED, jnp.where(jnp.isfinite(norm0), _RUNNING, _DIVERGED))
-    init = _State(
+    weights0 = _pose_weights(problem, initial)
+    step0, norm0 = _solve(problem, solver, initial, weights0, problem.start)
+    start_broke = jnp.where(
+        ~initial.converged, _KINEMATICS_FAILED, jnp.where(jnp.isfinite(norm0), _RUNNING, _DIVERGED)
+    ).astype(jnp.int32)
+    state = _State(
         x=problem.start,
         linearisation=initial,
         step=step0,
         norm=norm0,
-        k=jnp.asarray(0),
+        k=jnp.asarray(0, dtype=jnp.int32),
         broke_down=start_broke,
         best_x=problem.start,
         best_norm=norm0,
         best_step=step0,
-        residual_history=jnp.full(max_iterations + 1, nan).at[0].set(norm0),
-        step_history=jnp.full(max_iterations, nan),
+        residual_history=jnp.full(max_iterations + 1, jnp.nan, dtype=norm0.dtype).at[0].set(norm0),
+        step_history=jnp.full(max_iterations, jnp.nan, dtype=norm0.dtype),
         weights=weights0,
         best_weights=weights0,
+        initial_step=step0,
+        initial_norm=norm0,
     )
-    state = jax.lax.while_loop(keep_going, body, init)
-    size = step_size(state.step)
+    return state, _keep_going(problem, state, options), _next_point(problem, state, options)
+
+
+def _advance(problem, solver, options, state, x, linearisation):
+    """``(state, keep going, next point)`` after the update to ``x``, linearised there."""
+    _, _, divergence_factor = options
+    step, norm = _solve(problem, solver, linearisation, state.weights, x)
+    weights = state.weights
+    if problem.robust is not None:
+        # Settled under the weights in force: re-weight from this iterate, solve again.
+        settle = _step_size(problem, step) <= REWEIGHT_TOLERANCE
+        weights = jnp.where(settle, _pose_weights(problem, linearisation), state.weights)
+        again, again_norm = _solve(problem, solver, linearisation, weights, x)
+        step = jax.tree_util.tree_map(lambda a, b: jnp.where(settle, a, b), again, step)
+        norm = jnp.where(settle, again_norm, norm)
+    kinematics_failed = ~linearisation.converged
+    blew_up = ~jnp.isfinite(norm) | (norm > divergence_factor * state.initial_norm)
+    broke_down = jnp.where(kinematics_failed, _KINEMATICS_FAILED, jnp.where(blew_up, _DIVERGED, _RUNNING)).astype(jnp.int32)
+    accept = broke_down == _RUNNING
+    better = accept & (norm < state.best_norm)
+
+    def choose(condition, new, old):
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(condition, a, b), new, old)
+
+    k = state.k + accept.astype(jnp.int32)
+    state = _State(
+        x=jnp.where(accept, x, state.x),
+        linearisation=choose(accept, linearisation, state.linearisation),
+        step=choose(accept, step, state.step),
+        norm=jnp.where(accept, norm, state.norm),
+        k=k,
+        broke_down=broke_down,
+        best_x=jnp.where(better, x, state.best_x),
+        best_norm=jnp.where(better, norm, state.best_norm),
+        best_step=choose(better, step, state.best_step),
+        residual_history=jnp.where(accept, state.residual_history.at[k].set(norm), state.residual_history),
+        step_history=jnp.where(
+            accept, state.step_history.at[state.k].set(_step_size(problem, state.step)), state.step_history
+        ),
+        weights=jnp.where(accept, weights, state.weights),
+        best_weights=jnp.where(better, weights, state.best_weights),
+        initial_step=state.initial_step,
+        initial_norm=state.initial_norm,
+    )
+    return state, _keep_going(problem, state, options), _next_point(problem, state, options)
+
+
+def _finish(problem, state, options) -> "IdentificationResult":
+    step_tolerance = options[1]
+    size = _step_size(problem, state.step)
     converged = (state.broke_down == _RUNNING) & (size <= step_tolerance)
     status = RESULTS.where(
         converged,
@@ -287,12 +313,94 @@ def identification_loop(problem, solver, options: IdentificationOptions) -> "Ide
         iterations=state.k,
         residual_history=state.residual_history,
         step_history=state.step_history,
-        initial_residual_norm=norm0,
+        initial_residual_norm=state.initial_norm,
         final_residual_norm=jnp.where(converged, state.norm, state.best_norm),
-        initial=step0,
+        initial=state.initial_step,
         final=final,
         pose_weights=jnp.where(converged, state.weights, state.best_weights),
     )
+
+
+@eqx.filter_jit
+def identification_loop(problem, solver, options: IdentificationOptions) -> "IdentificationResult":
+    """The identification of ``problem`` with ``solver`` in one compiled program, the loop a
+    ``lax.while_loop`` (what :func:`identify` runs under a trace, without the argument
+    checks): jit- and vmap-compatible."""
+    state, _, _ = _begin(problem, solver, options)
+
+    def body(state):
+        x = _next_point(problem, state, options)
+        state, _, _ = _advance(problem, solver, options, state, x, problem.linearise(x, state.linearisation.configurations))
+        return state
+
+    state = jax.lax.while_loop(lambda state: _keep_going(problem, state, options), body, state)
+    return _finish(problem, state, options)
+
+
+# The same identification with the loop on the host: each update one call of the problem's
+# compiled Jacobian program (the one that built its start: by far its largest program, 3-5 s
+# to compile on the tracker) and one of a small update program, instead of one loop program
+# that compiles the Jacobian again. ``axes`` = (the problem's, the solver's) vmap axes (0 or
+# None each), or None unbatched; the state, points and rows of a batch have a leading lane axis.
+
+
+def _mapped(fn, axes, *rest):
+    return fn if axes is None else eqx.filter_vmap(fn, in_axes=(*axes, *rest))
+
+
+def _with_parameters(problem, outcome):
+    state, going, x = outcome
+    return state, going, x, problem.parameters(x)
+
+
+@eqx.filter_jit
+def _begin_program(problem, solver, options, axes):
+    return _mapped(lambda p, s: _with_parameters(p, _begin(p, s, options)), axes)(problem, solver)
+
+
+def _advance_lane(problem, solver, options, state, x, rows):
+    """:func:`_advance` where the lane keeps going; the state as it was where it has stopped
+    (what ``lax.while_loop`` does to the stopped lanes of a batch)."""
+    going = _keep_going(problem, state, options)
+    new, _, _ = _advance(problem, solver, options, state, x, problem.linearisation_from_rows(x, rows))
+    state = jax.tree_util.tree_map(lambda a, b: jnp.where(going, a, b), new, state)
+    return _with_parameters(problem, (state, _keep_going(problem, state, options), _next_point(problem, state, options)))
+
+
+@eqx.filter_jit
+def _advance_program(problem, solver, options, state, x, rows, axes):
+    return _mapped(lambda p, s, st, y, r: _advance_lane(p, s, options, st, y, r), axes, 0, 0, 0)(
+        problem, solver, state, x, rows
+    )
+
+
+@eqx.filter_jit
+def _finish_program(problem, state, options, axes):
+    return _mapped(lambda p, st: _finish(p, st, options), None if axes is None else axes[:1], 0)(problem, state)
+
+
+@eqx.filter_jit
+def _rows_of_lanes(problem, params, configurations, problem_axis):
+    return eqx.filter_vmap(lambda p, q, c: p.rows_at(q, c), in_axes=(problem_axis, 0, 0))(problem, params, configurations)
+
+
+def is_traced(*trees) -> bool:
+    """Whether any leaf of ``trees`` is a tracer (the call is inside jit, vmap or grad)."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(trees))
+
+
+def host_loop_identification(problem, solver, options: IdentificationOptions, axes=None) -> "IdentificationResult":
+    """:func:`identification_loop` (vmapped over ``axes``, see above) with its loop on the host:
+    the same iterates, updates and result, for concrete arguments."""
+    state, going, x, params = _begin_program(problem, solver, options, axes)
+    while np.any(np.asarray(going)):
+        configurations = state.linearisation.configurations
+        if axes is None:
+            rows = problem.rows_at(params, configurations)
+        else:
+            rows = _rows_of_lanes(problem, params, configurations, axes[0])
+        state, going, x, params = _advance_program(problem, solver, options, state, x, rows, axes)
+    return _finish_program(problem, state, options, axes)
 
 
 def raise_if_failed(result: IdentificationResult, what: str = "identification") -> None:
@@ -334,7 +442,11 @@ def identify(
     Jit- and vmap-compatible with ``throw=False`` (the default).
     """
     options = IdentificationOptions.checked(max_iterations, step_tolerance, divergence_factor)
-    result = identification_loop(problem, as_stacked(solver), options)
+    solver = as_stacked(solver)
+    if is_traced(problem, solver):
+        result = identification_loop(problem, solver, options)
+    else:
+        result = host_loop_identification(problem, solver, options)
     if throw:
         raise_if_failed(result)
     return result

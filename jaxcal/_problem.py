@@ -91,19 +91,48 @@ def _check_data(manipulator, measurement, data):
 #: converged in 20 has lost its assembly (a step of the identification that went too far) and
 #: is reported as failed. Left at the cold start's 60, each lane of a vmapped batch that failed
 #: so held the whole batch for 60 Newton steps (a grid of 200 on the tracker: 12.7 -> 7.2 s,
-#: issue 15).
-WARM_START_NEWTON = NewtonOptions(max_iterations=20)
+#: issue 15). Both limits are data of one compiled program (:meth:`NewtonOptions.as_data`).
+WARM_START_NEWTON = NewtonOptions(max_iterations=20).as_data()
+COLD_START_NEWTON = NewtonOptions().as_data()
 
 
-def _weighted_rows(manipulator, measurement, data, params, identified, configurations, column_mask):
-    newton = NewtonOptions() if configurations is None else WARM_START_NEWTON
-    jac = identification_jacobian(
-        manipulator, params, data.actuators, measurement, identified, configurations, newton
-    )
+@eqx.filter_jit
+def _home_configurations(manipulator, n_poses: int):
+    return jnp.broadcast_to(manipulator.home_configuration(), (n_poses, manipulator.n_configuration))
+
+
+@eqx.filter_jit
+def _weighted_rows(manipulator, measurement, data, params, columns, configurations, newton):
+    """``(jacobian (m, len(columns)), residual (m,), converged, configurations (N, n_conf))``:
+    the weighted rows of the data at ``params`` (unscaled, unmasked).
+
+    The one compiled Jacobian program of a problem (the largest it has): its start (from the
+    home configurations, ``COLD_START_NEWTON``) and every linearisation (warm-started) call it
+    with the same arguments, only their values differ."""
+    jac = identification_jacobian(manipulator, params, data.actuators, measurement, columns, configurations, newton)
     weights = measurement.weights[None, :] * data.row_weights[:, None]
     residual = ((data.measured - jac.prediction) * weights).reshape(-1)
-    jacobian = (jac.jacobian * weights[:, :, None]).reshape(residual.shape[0], -1) * column_mask
+    jacobian = (jac.jacobian * weights[:, :, None]).reshape(residual.shape[0], -1)
     return jacobian, residual, jnp.all(jac.converged), jac.configuration
+
+
+def _raw_rows(manipulator, measurement, data, columns, params, configurations):
+    """The weighted rows of ``data`` at ``params`` over the flat indices ``columns``, forward
+    kinematics from the home configurations (``configurations`` None, ``COLD_START_NEWTON``)
+    or warm-started (``WARM_START_NEWTON``): the Jacobian program, called the same way by a
+    problem's start and by every linearisation."""
+    if configurations is None:
+        configurations, newton = _home_configurations(manipulator, data.actuators.shape[-2]), COLD_START_NEWTON
+    else:
+        newton = WARM_START_NEWTON
+    return _weighted_rows(manipulator, measurement, data, params, columns, configurations, newton)
+
+
+def _identified_columns(jacobian, identified, columns, column_mask):
+    """The identified columns of a Jacobian over ``columns`` (both ascending tuples), masked."""
+    if identified != columns:
+        jacobian = jacobian[:, np.searchsorted(np.asarray(columns), np.asarray(identified))]
+    return jacobian * column_mask
 
 
 def _with_prior_rows(jacobian, residual, x, prior_rows, datum_rows=None):
@@ -180,13 +209,18 @@ def _datum_rows(manipulator, identified, reference, jacobian, column_scale):
     return q.T
 
 
-@eqx.filter_jit
-def _start_of(manipulator, measurement, data, identified, start, reference, prior_precision, column_mask):
+def _start_of(manipulator, measurement, data, identified, columns, start, reference, prior_precision, column_mask):
     """``(x_start (n,), column scale D (n,), datum rows (k, n) or None, the Linearisation at
-    the start)`` of a problem (see :class:`CalibrationProblem`): one compiled program."""
-    jacobian, residual, ok, configurations = _weighted_rows(
-        manipulator, measurement, data, start, identified, None, column_mask
-    )
+    the start)`` of a problem (see :class:`CalibrationProblem`): the Jacobian program, then one
+    small program."""
+    rows = _raw_rows(manipulator, measurement, data, columns, start, None)
+    return _start_from_rows(manipulator, identified, columns, start, reference, prior_precision, column_mask, *rows)
+
+
+@eqx.filter_jit
+def _start_from_rows(manipulator, identified, columns, start, reference, prior_precision, column_mask, jacobian,
+                     residual, ok, configurations):
+    jacobian = _identified_columns(jacobian, identified, columns, column_mask)
     norms = jnp.linalg.norm(jacobian, axis=0)
     # A column with no effect at the start keeps the largest norm as its scale, so that it
     # stays at rounding level instead of being blown up to a unit column of noise.
@@ -328,7 +362,8 @@ class CalibrationProblem(eqx.Module):
                 )
             self.column_mask = device_array(column_mask)
         self.start, self.column_scale, self.datum_rows, self.initial = _start_of(
-            manipulator, measurement, data, self.identified, start, reference, self.prior_precision, self.column_mask
+            manipulator, measurement, data, self.identified, self.jacobian_columns, start, reference,
+            self.prior_precision, self.column_mask,
         )
 
     def _prior_rows(self):
@@ -354,16 +389,37 @@ class CalibrationProblem(eqx.Module):
         index = jnp.asarray(self.identified)
         return self.column_scale * (flat[index] - reference[index])
 
-    @eqx.filter_jit
     def linearise(self, x, configurations=None) -> Linearisation:
         """The weighted problem linearised at ``x``, forward kinematics warm-started from
-        ``configurations`` (N, n_configuration) (the home configuration by default)."""
-        jacobian, residual, ok, solved = _weighted_rows(
-            self.manipulator, self.measurement, self.data, self.parameters(x), self.identified, configurations,
-            self.column_mask,
-        )
+        ``configurations`` (N, n_configuration) (the home configuration by default). Three
+        compiled programs outside jit (the parameters at ``x``, the problem's Jacobian program
+        that its start ran, the scaled rows), inlined inside one."""
+        return self._linearisation(x, self.rows_at(self.parameters(x), configurations))
+
+    def rows_at(self, params, configurations=None):
+        """The raw weighted rows at ``params``: ``(jacobian (m, len(jacobian_columns)), residual
+        (m,), converged, configurations)``, from the problem's Jacobian program (forward
+        kinematics warm-started from ``configurations``, or from home)."""
+        return _raw_rows(self.manipulator, self.measurement, self.data, self.jacobian_columns, params, configurations)
+
+    def linearisation_from_rows(self, x, rows) -> Linearisation:
+        """The :class:`Linearisation` at ``x`` from :meth:`rows_at` at ``parameters(x)``: the
+        identified columns, masked and scaled, with the prior's and the datum's rows."""
+        jacobian, residual, ok, solved = rows
+        jacobian = _identified_columns(jacobian, self.identified, self.jacobian_columns, self.column_mask)
         jacobian, residual = _with_prior_rows(jacobian / self.column_scale, residual, x, self._prior_rows(), self.datum_rows)
         return Linearisation(jacobian * self.column_mask, residual, ok, solved)
+
+    @eqx.filter_jit
+    def _linearisation(self, x, rows) -> Linearisation:
+        return self.linearisation_from_rows(x, rows)
+
+    @property
+    def jacobian_columns(self) -> tuple:
+        """The flat indices the problem's Jacobian program differentiates with respect to: the
+        second stage's set where there is one (both stages then share that program), the
+        identified set otherwise."""
+        return self.second_stage or self.identified
 
     # Bookkeeping.
 

@@ -12,10 +12,12 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 class NewtonOptions(NamedTuple):
-    """Static options of :func:`newton_root`.
+    """Options of :func:`newton_root`: Python numbers or arrays (data of the compiled solve, so
+    that other limits reuse the same program; :meth:`as_data` makes them arrays).
 
     **Arguments:**
 
@@ -28,6 +30,11 @@ class NewtonOptions(NamedTuple):
     max_iterations: int = 60
     step_tolerance: float = 1e-13
     max_step: float = 0.2
+
+    def as_data(self) -> "NewtonOptions":
+        """The same options as NumPy scalars: under ``eqx.filter_jit`` they are arguments of the
+        program, not constants compiled into it."""
+        return NewtonOptions(np.int32(self.max_iterations), np.float64(self.step_tolerance), np.float64(self.max_step))
 
 
 def _newton_iterations(fn, x0, theta, options):
@@ -58,7 +65,9 @@ def _newton_iterations(fn, x0, theta, options):
     return x
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 3))
+# ``options`` is an ordinary argument (its tangent is ignored), not a non-differentiable one, so
+# that its limits may be traced values: data of a compiled program.
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def newton_root(fn: Callable, x0, theta, options: NewtonOptions = NewtonOptions()):
     """Root ``x`` (n,) of ``fn(x, theta) = 0`` by Newton's method from ``x0`` (n,).
 
@@ -68,7 +77,7 @@ def newton_root(fn: Callable, x0, theta, options: NewtonOptions = NewtonOptions(
       arrays or tracers: pass everything it depends on through ``theta``.
     - `x0`: the warm start; the solution is treated as independent of it.
     - `theta`: a pytree of parameters the root is differentiated with respect to.
-    - `options`: a :class:`NewtonOptions`.
+    - `options`: a :class:`NewtonOptions` (numbers or arrays; not differentiated).
 
     The result is not checked: evaluate ``fn`` at it to decide convergence.
     """
@@ -76,9 +85,9 @@ def newton_root(fn: Callable, x0, theta, options: NewtonOptions = NewtonOptions(
 
 
 @newton_root.defjvp
-def _newton_root_jvp(fn, options, primals, tangents):
-    x0, theta = primals
-    _, dtheta = tangents
+def _newton_root_jvp(fn, primals, tangents):
+    x0, theta, options = primals
+    _, dtheta, _ = tangents
     x = newton_root(fn, x0, theta, options)
     jac = jax.jacfwd(fn, argnums=0)(x, theta)
     _, dfn = jax.jvp(lambda t: fn(x, t), (theta,), (dtheta,))

@@ -20,9 +20,11 @@ So, where a problem has a ``second_stage`` set (:func:`jaxcal.resolve_second_sta
 
 The first stage is posed in the second stage's coordinates, the parameters it leaves out
 masked (``column_mask``: their Jacobian columns zero, so TSVD keeps them at their reference
-values): the same identification, equal in exact arithmetic to the one on the smaller set, and
-both stages then run one compiled start and one compiled identification program, not two of
-each (the tracker's are its most expensive to compile: 4-5 s each on a 2-core machine).
+values): the same identification, equal in exact arithmetic to the one on the smaller set. The
+problem that has a second stage linearises its start over the second stage's set too
+(:attr:`jaxcal.CalibrationProblem.jacobian_columns`), so that its start, both stages and all
+their updates run one compiled Jacobian program (the tracker's most expensive to compile: 4-5 s
+on a 2-core machine), not one per set.
 
 The second stage's problem is an ordinary :class:`jaxcal.CalibrationProblem`: its rules,
 identification, uncertainty and batches are those of any problem. Models whose nominal

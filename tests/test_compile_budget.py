@@ -46,8 +46,14 @@ def programs_built():
 
 
 #: Programs of one ``jaxcal calibrate`` of a 6-DOF file by TSVD and GCV, from a cleared cache
-#: (measured: 6 on the 3-PRS and the hexapod, 9 on the tracker with its two stages).
-CALIBRATE_BUDGET = {"3prs": 7, "hexapod": 7, "ru-pus-prs": 10}
+#: (measured: 10 on the 3-PRS and the hexapod, 12 on the tracker with its two stages). One of
+#: them is the Jacobian, the only large one; the others are small (the start's scaling, the
+#: identification's start, update and end, the rank, the rule's curves).
+CALIBRATE_BUDGET = {"3prs": 11, "hexapod": 11, "ru-pus-prs": 13}
+
+#: The one program that holds the identification Jacobian (forward kinematics, its implicit
+#: derivative): compiled once per calibration, for its start, every update and both stages.
+JACOBIAN_PROGRAM = "jit(_weighted_rows)"
 
 
 SEEDS = {40: 1, 47: 2}
@@ -89,6 +95,7 @@ def test_a_calibration_builds_few_programs_and_a_file_in_the_same_bucket_none(mo
         code, _, _ = run_cli(capsys, "calibrate", files[model, 40], "--model", model, "--out", folder / f"{model}-40.json")
     assert code == 0
     assert 0 < len(first) <= CALIBRATE_BUDGET[model], first
+    assert first.count(JACOBIAN_PROGRAM) == 1, first
     # Programs run op by op would show up as one primitive each (jit(multiply), jit(stage), ...).
     assert not [name for name in first if name in ("jit(multiply)", "jit(add)", "jit(stage)", "jit(concatenate)")], first
     with programs_built() as second:

@@ -1,5 +1,8 @@
 """Iterative identification on synthetic truth: problems, solvers, batches, rules."""
 
+import functools
+
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -129,12 +132,55 @@ def test_sweep_equals_the_loop():
             np.testing.assert_allclose(swept.final_residual_norm[i], single.final_residual_norm, rtol=1e-10)
 
 
-def test_identify_under_jit_equals_eager():
+def _same_identification(traced, host):
+    """Every field of two identifications: the same statuses, iteration counts and NaN
+    patterns of the histories; the numbers to rounding (as amplified by least squares' normal
+    equations: the 3-PRS's parameters agree to 3e-13 m or rad by LS, 3e-15 by RE, exactly by
+    TSVD, when measured)."""
+    np.testing.assert_array_equal(jaxcal.status_names(traced.status), jaxcal.status_names(host.status))
+    np.testing.assert_array_equal(np.asarray(traced.iterations), np.asarray(host.iterations))
+    for field in ("residual_history", "final_residual_norm", "pose_weights"):
+        np.testing.assert_allclose(getattr(traced, field), getattr(host, field), rtol=1e-8, err_msg=field)
+    # The updates' sizes, m or rad: to a nanometre (LS's intermediate iterates differ by 2e-10).
+    np.testing.assert_allclose(traced.step_history, host.step_history, rtol=1e-8, atol=1e-9)
+    scale = np.max(np.abs(np.asarray(host.coordinates)))
+    np.testing.assert_allclose(traced.coordinates, host.coordinates, rtol=1e-8, atol=1e-9 * scale)
+    np.testing.assert_allclose(
+        np.asarray(jaxcal.flatten_parameters(traced.params)[0]), np.asarray(jaxcal.flatten_parameters(host.params)[0]),
+        rtol=0, atol=1e-12,
+    )
+    np.testing.assert_allclose(traced.final.singular_values, host.final.singular_values, rtol=1e-8)
+
+
+@pytest.mark.parametrize("solver", [jaxcal.LeastSquares(), jaxcal.Ridge(1e-6), jaxcal.TruncatedSVD(30)], ids=str)
+def test_identify_under_jit_equals_the_host_loop(solver):
+    # Called directly, identify loops on the host around the problem's Jacobian program; under
+    # jit it is one lax.while_loop. The same iterates, so the same everything.
     problem, _, _, _ = _case("3prs", 6, 5)
-    solver = jaxcal.TruncatedSVD(30)
-    eager = jaxcal.identify(problem, solver)
-    jitted = jax.jit(jaxcal.identify)(problem, solver)
-    np.testing.assert_allclose(_flat(jitted.params), _flat(eager.params), rtol=0, atol=1e-13)
+    _same_identification(jax.jit(jaxcal.identify)(problem, solver), jaxcal.identify(problem, solver))
+
+
+def test_the_host_loop_equals_the_traced_one_where_it_fails_robust_and_batched():
+    problem, _, _, _ = _case("3prs", 6, 6)
+    # A failure: scattered measurements, the first update breaks the kinematics or diverges.
+    data = problem.data
+    scatter = 0.3 * jax.random.normal(jax.random.PRNGKey(0), data.measured.shape)
+    wrecked = problem.with_data(jaxcal.CalibrationData(data.actuators, data.measured + scatter))
+    ls = jaxcal.LeastSquares()
+    _same_identification(jax.jit(jaxcal.identify)(wrecked, ls), jaxcal.identify(wrecked, ls))
+    # Stopped at max_iterations (the best iterate handed back).
+    short = functools.partial(jaxcal.identify, max_iterations=2, step_tolerance=0.0)
+    _same_identification(jax.jit(short)(problem, jaxcal.TruncatedSVD(33)), short(problem, jaxcal.TruncatedSVD(33)))
+    # A robust loss: the re-weighting steps inside the updates.
+    robust = jaxcal.CalibrationProblem(problem.manipulator, problem.measurement, problem.data, robust="huber")
+    tsvd = jaxcal.TruncatedSVD(33)
+    _same_identification(jax.jit(jaxcal.identify)(robust, tsvd), jaxcal.identify(robust, tsvd))
+    # A batch whose lanes stop at different updates, and a sweep.
+    problems = jaxcal.stack_problems([problem, wrecked, problem])
+    solvers = jaxcal.stack_solvers([jaxcal.TruncatedSVD(30), ls, jaxcal.Ridge(1e-3)])
+    _same_identification(eqx.filter_jit(jaxcal.identify_batch)(problems, solvers), jaxcal.identify_batch(problems, solvers))
+    grid = jaxcal.Ridge(jnp.asarray([1e-8, 1e-4, 1.0]))
+    _same_identification(eqx.filter_jit(jaxcal.sweep)(problem, grid), jaxcal.sweep(problem, grid))
 
 
 def test_monte_carlo_over_keys_equals_the_loop():
