@@ -56,11 +56,14 @@ from ._kinematics import (
     forward_kinematics,
     inverse_kinematics,
     sample_tasks,
+    task_coordinates,
     task_grid,
+    tool_pose,
+    tool_poses,
     within_output_range,
     within_stroke,
 )
-from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS, AbstractManipulator
+from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS, AbstractManipulator, tool_point_of
 from ._measurement import Measurement
 from ._methods import METHODS, ROBUST_MAX_ITERATIONS, RULES, default_grid, make_solver
 from ._parameter_choice import ParameterChoice, RuleCurves, choose_parameter, rule_curves
@@ -201,7 +204,11 @@ __all__ = [
     "stack_solvers",
     "status_names",
     "sweep",
+    "task_coordinates",
     "task_grid",
+    "tool_point_of",
+    "tool_pose",
+    "tool_poses",
     "unseen_directions",
     "within_output_range",
     "within_stroke",

@@ -21,6 +21,7 @@ from ._methods import (
 )
 from ._parameter_choice import CLEAR_GAP, ParameterChoice, choose_parameter, pilot
 from ._problem import CalibrationProblem
+from ._robust import OUTLIER_WEIGHT
 from ._stages import second_stage
 
 
@@ -141,6 +142,59 @@ def calibration_warnings(problem, method, choice, first_stage, first_stage_param
     return tuple(warnings)
 
 
+#: How many times a robust calibration chooses its parameter again on the problem its weights
+#: settled on (see :func:`calibrate`).
+ROBUST_RECHOICES = 3
+
+
+def settled_problem(problem: CalibrationProblem, pose_weights) -> CalibrationProblem:
+    """``problem`` on its clean data: the poses the robust weights ``pose_weights`` (N,) report
+    as outliers (weight below :data:`jaxcal._robust.OUTLIER_WEIGHT`) weighted 0, the others as
+    they were, and no robust loss. What a parameter-choice rule should see: the data without
+    their blunders, not the continuous weights (which also shrink ordinary poses a little and
+    bias the rules towards too much regularisation)."""
+    data = problem.data
+    keep = np.asarray(pose_weights) >= OUTLIER_WEIGHT
+    return CalibrationProblem(
+        problem.manipulator, problem.measurement, data.masked(keep),
+        problem.identified, start=problem.parameters(problem.start), reference=problem.reference, second_stage=(),
+        prior=problem.prior_std, column_mask=problem.column_mask,
+    )
+
+
+def _robust_choice(problem, method, rule, grid, first: ParameterChoice, **options):
+    """``(choice, identification, problem)`` of a robust ``problem``: the parameter chosen on
+    the clean data the robust pilot's weights leave (:func:`settled_problem`), the clean data
+    identified with it, then the robust identification from that fit (a problem that starts
+    there, returned), and again from its weights until the choice stands (at most
+    :data:`ROBUST_RECHOICES` times).
+
+    The choice on the contaminated problem (``first``) is not used: the blunders' residuals
+    pull the rules anywhere (GCV from k = 6 to full rank on the 3-PRS with 10 mm blunders). The
+    robust identification starts from the clean fit because from the nominal start, at full
+    rank, its first updates fit the blunders before the weights find them, and can run the
+    kinematics off the workspace (10 mm blunders, TSVD at k = 30-33: 3 of 20 failed)."""
+    weights, best = first.pilot.pose_weights, None
+    for _ in range(ROBUST_RECHOICES):
+        settled = settled_problem(problem, weights)
+        choice = choose_parameter(settled, method, rule, grid, **options)
+        if best is not None and choice.value == best[0].value:
+            break
+        solver = make_solver(method, choice.value)
+        fit = identify(settled, solver, **options)
+        restarted = problem if not bool(fit.converged) else CalibrationProblem(
+            problem.manipulator, problem.measurement, problem.data, problem.identified, start=fit.params,
+            reference=problem.reference, second_stage=(), robust=problem.robust, prior=problem.prior_std,
+            column_mask=problem.column_mask,
+        )
+        identification = identify(restarted, solver, **options)
+        if best is not None and bool(best[1].converged) and not bool(identification.converged):
+            break
+        best = (choice, identification, restarted)
+        weights = identification.pose_weights
+    return best
+
+
 def calibrate(
     problem: CalibrationProblem,
     method: str = DEFAULT_METHOD,
@@ -167,6 +221,14 @@ def calibrate(
       Off by default: the result then reports the failure in its status and diagnostics.
     - `options`: passed to :func:`jaxcal.identify` (``max_iterations``, ...; for a robust
       problem ``max_iterations`` is :data:`ROBUST_MAX_ITERATIONS`, 60, unless given).
+
+    A robust problem whose parameter a rule chooses has it chosen on its clean data: the
+    poses its robust pilot identification reports as outliers left out
+    (:func:`settled_problem`), then again from the weights of the robust identification with
+    that choice, until the choice stands; the robust identification starts from the clean
+    data's fit, and the result's ``problem`` is that restarted problem (see
+    :func:`_robust_choice`): a rule that sees the blunders' residuals chooses for them, not
+    for the data.
     """
     check_method(method)
     check_rule(rule)
@@ -189,7 +251,11 @@ def calibrate(
     else:
         value = check_parameter(method, parameter, problem.n_identified)
         pilot_result = pilot(problem, **options)
-    identification = identify(problem, make_solver(method, value), **options)
+    if problem.robust is not None and choice is not None:
+        choice, identification, problem = _robust_choice(problem, method, rule, grid, choice, **options)
+        value, pilot_result = choice.value, choice.pilot
+    else:
+        identification = identify(problem, make_solver(method, value), **options)
     result = CalibrationResult(
         identification, problem, method, value, None if choice is None else rule, choice, pilot_result,
         staged.first_stage, calibration_warnings(problem, method, choice, staged.first_stage, first_count), first_count,

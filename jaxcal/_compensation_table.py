@@ -27,7 +27,7 @@ from ._arrays import device_array
 from ._errors import JaxcalInputError
 from ._evaluation import pose_errors
 from ._kinematics import forward_kinematics, inverse_kinematics
-from ._manipulator import AbstractManipulator, nominal_parameters_of
+from ._manipulator import AbstractManipulator, nominal_parameters_of, tool_point_of
 from ._parameters import AbstractParameters
 
 
@@ -172,7 +172,7 @@ def interpolation_error(
     if values not in ("actuators", "corrections"):
         raise JaxcalInputError(f"values must be 'actuators' or 'corrections', got {values!r}")
     if tool_point is None:
-        tool_point = manipulator.measurement_point
+        tool_point = tool_point_of(manipulator)
     centres = [(a[:-1] + a[1:]) / 2 for a in (np.asarray(a) for a in table.axes)]
     midpoints = np.stack([m.ravel() for m in np.meshgrid(*centres, indexing="ij")], axis=-1)
     position, orientation, tilt, command, ok = (

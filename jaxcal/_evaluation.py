@@ -5,8 +5,9 @@ commands from the inverse kinematics of a model (the nominal one before calibrat
 identified one after); the real machine executes them (forward kinematics with the true
 parameters). The *target pose* is the full pose the model predicts for those commands: its task
 components are the targets, and its parasitic components are the ones the model expects (and
-that, on a hybrid machine, the serial axes would take up). The output error is achieved minus
-target, at the tool point:
+that, on a hybrid machine, the serial axes would take up). Task coordinates are those of the
+tool (:func:`jaxcal.task_coordinates`), so the target pose puts the tool on the targets. The
+output error is achieved minus target, at the tool point:
 
 - position error: ``|p_achieved - p_target|`` of the tool point, m;
 - orientation error: the angle of ``R_achieved R_target^T``, rad; split into
@@ -14,6 +15,11 @@ target, at the tool point:
   ``R e_z``), rad: what a spindle or a solar panel cares about;
 - spin error: the rotation about the tool axis, rad: the twist angle of the swing-twist
   decomposition of ``R_target^T R_achieved`` about z, which 5-DOF measurement does not see.
+
+These compare the whole pose, parasitic components included: the error of the model's
+prediction. Beside them, the *task error* is the achieved tool's task coordinates minus the
+targets themselves (m or rad per coordinate): what the user asked for, and what a
+compensation that aimed another point than the tool would miss.
 """
 
 import equinox as eqx
@@ -22,8 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._arrays import array_namespace
-from ._kinematics import forward_kinematics, inverse_kinematics
-from ._manipulator import AbstractManipulator
+from ._kinematics import forward_kinematics, inverse_kinematics, task_coordinates, tool_pose
+from ._manipulator import AbstractManipulator, tool_point_of
 from ._parameters import AbstractParameters
 from ._rotation import rigid_alignment, rotation_from_angles
 
@@ -37,6 +43,8 @@ class OutputErrors(eqx.Module):
     - `orientation_error`, `tilt_error`, `spin_error`: (N,) rad.
     - `ok`: (N,) the commands were found (inverse kinematics converged inside the stroke) and
       executed (forward kinematics converged). Errors at targets that are not ok are NaN.
+    - `task_error`: (N, n_task) the achieved tool's task coordinates minus the targets, m or
+      rad (NaN where not ok).
     """
 
     position_error: jax.Array
@@ -44,6 +52,7 @@ class OutputErrors(eqx.Module):
     tilt_error: jax.Array
     spin_error: jax.Array
     ok: jax.Array
+    task_error: jax.Array
 
     def statistics(self) -> "OutputErrorStatistics":
         """Maximum and mean of each error over the targets that are ok (computed on the host
@@ -57,9 +66,10 @@ class OutputErrorStatistics(eqx.Module):
 
     **Fields:** `max_position_error`, `mean_position_error` (m); `max_orientation_error`,
     `mean_orientation_error`, `max_tilt_error`, `mean_tilt_error`, `max_spin_error`,
-    `mean_spin_error` (rad), over the targets reached; `n_targets`, `n_failed` (targets whose
-    commands were not found or not executed: the statistics then describe only the others);
-    `all_targets_ok`.
+    `mean_spin_error` (rad), over the targets reached; `max_task_error` ((n_task,) the largest
+    absolute task error of each task coordinate, m or rad); `n_targets`, `n_failed` (targets
+    whose commands were not found or not executed: the statistics then describe only the
+    others); `all_targets_ok`.
     """
 
     max_position_error: jax.Array
@@ -72,14 +82,23 @@ class OutputErrorStatistics(eqx.Module):
     mean_spin_error: jax.Array
     n_targets: jax.Array
     n_failed: jax.Array
+    max_task_error: jax.Array
 
     @property
     def all_targets_ok(self):
         return array_namespace(self.n_failed).asarray(self.n_failed) == 0  # concrete: on the host
 
-    def as_dict(self) -> dict:
-        """JSON-ready floats (one evaluation): errors in m and rad, keys with their units."""
-        return {
+    def as_dict(self, manipulator: AbstractManipulator = None) -> dict:
+        """JSON-ready floats (one evaluation): errors in m and rad, keys with their units; with
+        ``manipulator``, also the task error per task coordinate (``max_task_error``, keyed
+        ``"z_m"``, ``"alpha_rad"``, ...)."""
+        task = {}
+        if manipulator is not None:
+            task = {"max_task_error": {
+                f"{name}_{unit}": float(value)
+                for name, unit, value in zip(manipulator.task_names, manipulator.task_units, np.asarray(self.max_task_error))
+            }}
+        return task | {
             "max_position_error_m": float(self.max_position_error),
             "mean_position_error_m": float(self.mean_position_error),
             "max_orientation_error_rad": float(self.max_orientation_error),
@@ -107,14 +126,14 @@ def _statistics(errors: OutputErrors, xp) -> OutputErrorStatistics:
 
     position, orientation = max_mean(errors.position_error), max_mean(errors.orientation_error)
     tilt, spin = max_mean(errors.tilt_error), max_mean(errors.spin_error)
+    task = xp.where(count[..., None] > 0, xp.max(xp.where(ok[..., None], xp.abs(errors.task_error), 0.0), axis=-2), xp.nan)
     return OutputErrorStatistics(
-        *position, *orientation, *tilt, *spin, xp.asarray(ok.shape[-1]), ok.shape[-1] - count
+        *position, *orientation, *tilt, *spin, xp.asarray(ok.shape[-1]), ok.shape[-1] - count, task
     )
 
 
 def _tool(pose, tool_point):
-    rotation = rotation_from_angles(pose[3:])
-    return pose[:3] + rotation @ tool_point, rotation
+    return tool_pose(pose, tool_point)[:3], rotation_from_angles(pose[3:])
 
 
 def _angle(cosine, sine):
@@ -164,8 +183,9 @@ def output_errors(
     **Arguments:**
 
     - `targets`: (N, n_task) target task coordinates (m, rad).
-    - `tool_point`: (3,) point in the platform frame, m; the model's ``measurement_point``
-      by default.
+    - `tool_point`: (3,) point in the platform frame, m, where the pose errors are measured;
+      the model's tool point (:func:`jaxcal.tool_point_of`) by default. The task error is
+      always the tool's.
     - `align`: measure the errors after the rigid motion that best brings the achieved tool
       points onto the targets' (:func:`rigid_alignment` over the targets reached): what is
       left once a part set-up has fixed the frame. The errors of a model whose base frame the
@@ -173,7 +193,7 @@ def output_errors(
       :mod:`jaxcal._frames`) are judged so.
     """
     if tool_point is None:
-        tool_point = manipulator.measurement_point
+        tool_point = tool_point_of(manipulator)
     tool_point = jnp.asarray(tool_point, dtype=jnp.float64)
     ik = inverse_kinematics(manipulator, model_params, targets)
     # The model's solution is close to the real machine's: a warm start for its Newton solve.
@@ -190,7 +210,8 @@ def output_errors(
         rotation, translation = rigid_alignment(points(achieved), points(ik.pose), ok)
         achieved = jax.vmap(lambda pose: _moved(pose, rotation, translation, tool_point))(achieved)
     errors = jax.vmap(lambda t, a: pose_errors(t, a, tool_point))(ik.pose, achieved)
-    return OutputErrors(*(jnp.where(ok, e, jnp.nan) for e in errors), ok)
+    task_error = jax.vmap(lambda pose: task_coordinates(manipulator, pose))(achieved) - targets
+    return OutputErrors(*(jnp.where(ok, e, jnp.nan) for e in errors), ok, jnp.where(ok[:, None], task_error, jnp.nan))
 
 
 @eqx.filter_jit

@@ -63,7 +63,7 @@ from ._errors import JaxcalInputError
 from ._identifiability import base_parameter_indices, resolve_second_stage
 from ._jacobian import identification_jacobian, predict_measurements
 from ._kinematics import inverse_kinematics, sample_tasks
-from ._manipulator import AbstractManipulator, nominal_parameters_of
+from ._manipulator import AbstractManipulator, nominal_parameters_of, tool_point_of
 from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
 from ._problem import datum_metric, gauge_basis
@@ -172,6 +172,12 @@ class MeasurementFrames(AbstractManipulator):
     @property
     def measurement_point(self):
         return (0.0, 0.0, 0.0) if self.target is not None else self.manipulator.measurement_point
+
+    @property
+    def tool_point(self):
+        """The wrapped manipulator's tool point; the target frame's origin (the pose already
+        carries the target) when the target is identified."""
+        return (0.0, 0.0, 0.0) if self.target is not None else tool_point_of(self.manipulator)
 
     @property
     def commanded(self) -> AbstractManipulator:

@@ -48,7 +48,7 @@ import numpy as np
 
 from ._data import CalibrationData
 from ._errors import JaxcalInputError
-from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS, nominal_parameters_of
+from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS, nominal_parameters_of, tool_point_of
 from ._measurement import Measurement
 from ._parameters import parameters_as_dict, parameters_from_dict, parameter_names, parameter_units
 
@@ -734,10 +734,11 @@ def read_prior(path: str, manipulator) -> np.ndarray:
         raise JaxcalInputError(f"{path}: {error} (model {manipulator.name})") from None
 
 
-def commands_csv(manipulator, targets, inverse, in_output_range, sources: dict) -> str:
+def commands_csv(manipulator, targets, inverse, in_output_range, sources: dict, tool=None) -> str:
     """Text of a ``jaxcal compensate`` commands CSV: the targets (SI), the actuator commands
     (empty where not in the workspace), ``in_workspace``, ``in_output_range`` and the full pose
-    the calibrated model predicts (columns ``predicted_<component>``)."""
+    of the tool the calibrated model predicts (columns ``predicted_<component>``: ``tool``
+    (N, 6), :func:`jaxcal.tool_pose`; its task components are the targets)."""
     reachable = np.asarray(inverse.converged & inverse.within_stroke)
     out = io.StringIO()
     out.write("# jaxcal actuator commands (SI units: m, rad)\n")
@@ -746,12 +747,15 @@ def commands_csv(manipulator, targets, inverse, in_output_range, sources: dict) 
         out.write(f"# {key}: {value}\n")
     out.write("# in_workspace: 1 if the calibrated model reaches the target inside the stroke; "
               "commands are left empty where it does not\n")
+    point = ", ".join(repr(v) for v in tool_point_of(manipulator))
+    out.write(f"# tool_point_m: {point} (platform frame): the targets and the predicted pose are the tool's\n")
     header = [f"{n}[{u}]" for n, u in zip(manipulator.task_names, manipulator.task_units)]
     header += [f"{n}[m]" for n in manipulator.actuator_names]
     header += ["in_workspace", "in_output_range"]
     header += [f"predicted_{n}[{u}]" for n, u in zip(POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS)]
     out.write(",".join(header) + "\n")
-    actuators, poses = np.asarray(inverse.actuators), np.asarray(inverse.pose)
+    actuators = np.asarray(inverse.actuators)
+    poses = np.asarray(inverse.pose if tool is None else tool)
     for k in range(targets.shape[0]):
         cells = [repr(float(v)) for v in targets[k]]
         if reachable[k]:

@@ -15,9 +15,10 @@ import numpy as np
 from ._arrays import device_array
 from ._config import require_float64
 from ._errors import JaxcalInputError
-from ._manipulator import AbstractManipulator
+from ._manipulator import AbstractManipulator, tool_point_of
 from ._parameters import AbstractParameters
 from ._root import NewtonOptions, newton_root
+from ._rotation import rotation_from_angles
 
 #: Largest constraint residual (m) at which a Newton solution counts as converged.
 RESIDUAL_TOLERANCE = 1e-10
@@ -53,7 +54,8 @@ class InverseKinematicsResult(eqx.Module):
     **Fields:**
 
     - `actuators`: (n_actuators,) actuator inputs, m.
-    - `pose`: (6,) the full platform pose reached, parasitic components included.
+    - `pose`: (6,) the full platform pose reached, parasitic components included (the
+      platform frame's; :func:`task_coordinates` of it are the task).
     - `configuration`: (n_configuration,) the solved loop-closure unknowns.
     - `converged`, `within_stroke`, `residual_norm`: as in :class:`ForwardKinematicsResult`.
     """
@@ -64,6 +66,42 @@ class InverseKinematicsResult(eqx.Module):
     converged: jax.Array
     within_stroke: jax.Array
     residual_norm: jax.Array
+
+
+def tool_pose(pose, tool_point):
+    """The pose (6,) of the tool frame: the frame of ``pose`` (6,) moved to ``tool_point``
+    (3,), given in that frame (m), its orientation unchanged."""
+    offset = rotation_from_angles(pose[3:]) @ jnp.asarray(tool_point, dtype=pose.dtype)
+    return jnp.concatenate([pose[:3] + offset, pose[3:]])
+
+
+@eqx.filter_jit
+def tool_poses(manipulator: AbstractManipulator, poses):
+    """The tool poses (N, 6) of platform poses (N, 6) (:func:`tool_pose` at
+    :func:`jaxcal.tool_point_of`), one compiled program."""
+    point = tool_point_of(manipulator)
+    return jax.vmap(lambda pose: tool_pose(pose, point))(poses)
+
+
+def task_coordinates(manipulator: AbstractManipulator, pose):
+    """The task coordinates (n_task,) of a platform pose (6,), m and rad: the components
+    ``task_components`` of the tool pose (at :func:`jaxcal.tool_point_of`)."""
+    return tool_pose(pose, tool_point_of(manipulator))[jnp.asarray(manipulator.task_components)]
+
+
+def platform_task(manipulator: AbstractManipulator, task):
+    """The platform frame's task coordinates near those of the tool, ``task`` (n_task,): the
+    tool offset taken off the position, turned by the orientation the task gives (its
+    components the task lacks taken as zero). Exact where the task holds the whole
+    orientation or no position; what :meth:`AbstractManipulator.inverse_kinematics_guess`
+    takes."""
+    components = np.asarray(manipulator.task_components)
+    point = np.asarray(tool_point_of(manipulator))
+    if not np.any(point):
+        return task
+    pose = jnp.zeros(6, dtype=task.dtype).at[components].set(task)
+    offset = rotation_from_angles(pose[3:]) @ jnp.asarray(point, dtype=task.dtype)
+    return pose.at[:3].add(-offset)[components]
 
 
 def within_stroke(manipulator: AbstractManipulator, actuators):
@@ -167,11 +205,12 @@ def inverse_kinematics(
 ) -> InverseKinematicsResult:
     """Actuator inputs and full pose for task coordinates ``task`` (n_task,).
 
-    The task coordinates are the pose components ``manipulator.task_components`` (for the
-    3-PRS: z in m, alpha and beta in rad; for the solar tracker: alpha and beta in rad). The
-    loop-closure equations and ``pose[task_components] = task`` are solved together for the
-    configuration and the actuator inputs, starting from the model's
-    ``inverse_kinematics_guess`` (its closed form for the nominal geometry, where it has one).
+    The task coordinates are the components ``manipulator.task_components`` of the tool pose
+    (:func:`task_coordinates`; for the 3-PRS: the tool's z in m, alpha and beta in rad; for the
+    solar tracker: alpha and beta in rad). The loop-closure equations and
+    ``task_coordinates(pose) = task`` are solved together for the configuration and the
+    actuator inputs, starting from the model's ``inverse_kinematics_guess`` (its closed form
+    for the nominal geometry, where it has one) at :func:`platform_task`.
 
     ``task`` may be (n_task,) or (N, n_task) for a batch. Returns an
     :class:`InverseKinematicsResult`; differentiable with respect to ``task`` and ``params``.
@@ -189,9 +228,9 @@ def inverse_kinematics(
         configuration, q = unknowns[:n_configuration], unknowns[n_configuration:]
         loops = manipulator.constraint(configuration, q, p)
         pose = manipulator.platform_pose(configuration, p)
-        return jnp.concatenate([loops, pose[jnp.asarray(manipulator.task_components)] - target])
+        return jnp.concatenate([loops, task_coordinates(manipulator, pose) - target])
 
-    configuration0, actuators0 = manipulator.inverse_kinematics_guess(task, params)
+    configuration0, actuators0 = manipulator.inverse_kinematics_guess(platform_task(manipulator, task), params)
     configuration0, actuators0 = jax.lax.stop_gradient((configuration0, actuators0))
     unknowns = newton_root(
         system, jnp.concatenate([configuration0, actuators0]), (task, params), options
@@ -255,7 +294,6 @@ def check_workspace(
 ) -> WorkspaceReport:
     """Check the output range for singularities and kinematic failures on a regular grid."""
     tasks = task_grid(manipulator, points_per_axis)
-    components = jnp.asarray(manipulator.task_components)
 
     def one(task):
         ik = inverse_kinematics(manipulator, params, task)
@@ -267,10 +305,10 @@ def check_workspace(
         phi_q = jax.jacfwd(manipulator.constraint, argnums=1)(
             ik.configuration, ik.actuators, params
         )
-        pose_x = jax.jacfwd(manipulator.platform_pose, argnums=0)(ik.configuration, params)
-        inverse_system = jnp.block(
-            [[phi_x, phi_q], [pose_x[components], jnp.zeros((len(task), phi_q.shape[1]))]]
+        task_x = jax.jacfwd(lambda x: task_coordinates(manipulator, manipulator.platform_pose(x, params)))(
+            ik.configuration
         )
+        inverse_system = jnp.block([[phi_x, phi_q], [task_x, jnp.zeros((len(task), phi_q.shape[1]))]])
         return (
             ik.converged & ik.within_stroke,
             fk.converged & same,

@@ -39,9 +39,16 @@ class AbstractManipulator(eqx.Module):
     Subclasses define the class constants ``name``, ``actuator_names``,
     ``configuration_names`` and ``task_components`` (indices into the pose 6-vector of the task
     coordinates that inverse kinematics takes), ``measurement_point`` (the default measured
-    point in the platform frame, m), the fields ``stroke`` (per actuator, ``(lower,
-    upper)`` in m) and ``output_range`` (per task coordinate, ``(lower, upper)`` in m or rad),
-    and the abstract methods below.
+    point in the platform frame, m), optionally ``tool_point``, the fields ``stroke`` (per
+    actuator, ``(lower, upper)`` in m) and ``output_range`` (per task coordinate, ``(lower,
+    upper)`` in m or rad), and the abstract methods below.
+
+    **Task coordinates** are components of the *tool pose*: the platform frame moved to the
+    tool point (platform frame, m), its orientation unchanged (:func:`jaxcal.tool_pose`).
+    Inverse kinematics, compensation, the compensation table and evaluation all aim the tool
+    there, so a task ``z`` is the height of the tool, not of the platform frame's origin (the
+    two differ by the tool offset, and by the parasitic tilt times it). ``tool_point`` None (the
+    default) takes the measurement point.
     """
 
     name: ClassVar[str]
@@ -50,6 +57,9 @@ class AbstractManipulator(eqx.Module):
     configuration_names: ClassVar[tuple]
     task_components: ClassVar[tuple]
     measurement_point: ClassVar[tuple] = (0.0, 0.0, 0.0)
+    #: The tool centre point in the platform frame (3 numbers, m) whose pose the task
+    #: coordinates give; None: the measurement point (see :func:`jaxcal.tool_point_of`).
+    tool_point: ClassVar[tuple] = None
     #: Optional data, for a model whose default instance is used often: the flat indices its
     #: base sets leave out, ``{"nominal": {dof: (...)}, "generic": {dof: (...)}}`` (see
     #: :func:`jaxcal.base_parameter_indices`, :func:`jaxcal.generic_base_indices`). Read only
@@ -110,7 +120,10 @@ class AbstractManipulator(eqx.Module):
         return ()
 
     def inverse_kinematics_guess(self, task, params):
-        """Starting point ``(configuration, actuators)`` for inverse kinematics at ``task``.
+        """Starting point ``(configuration, actuators)`` for inverse kinematics at ``task``,
+        the task coordinates of the *platform frame's* pose (jaxcal converts the tool's to them
+        before it calls this, approximately: the orientation components the task lacks taken
+        as zero).
 
         The default is the home configuration and mid-stroke; models with a closed-form
         solution for their nominal geometry return it (a perfect start when ``params`` is
@@ -189,3 +202,11 @@ def nominal_parameters_of(manipulator: AbstractManipulator) -> AbstractParameter
             _NOMINAL.clear()
         _NOMINAL[manipulator] = cached
     return cached
+
+
+def tool_point_of(manipulator: AbstractManipulator) -> tuple:
+    """The tool point of ``manipulator`` (3 floats, platform frame, m): its ``tool_point``, or
+    its ``measurement_point`` where it declares none. Task coordinates are that point's pose
+    (see :class:`AbstractManipulator`)."""
+    point = manipulator.tool_point if manipulator.tool_point is not None else manipulator.measurement_point
+    return tuple(float(v) for v in point)

@@ -11,6 +11,7 @@ wrong. It returns a summary of what it measured when everything holds.
 1. Class constants: ``name``, ``description``, ``actuator_names``, ``configuration_names``
    (non-empty, unique), ``task_components`` (unique indices into the pose 6-vector, as many as
    actuators: inverse kinematics is a square system), ``measurement_point`` (3 numbers, m),
+   ``tool_point`` (None, or 3 numbers, m),
    ``stroke`` (one ``(lower, upper)`` pair per actuator, lower < upper) and ``output_range``
    (one pair per task coordinate); the manipulator is hashable (compiled functions key on it)
    and does not take a built-in model's name (files record the name).
@@ -43,6 +44,7 @@ import math
 import operator
 from typing import NamedTuple
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -54,6 +56,7 @@ from ._kinematics import (
     forward_kinematics,
     inverse_kinematics,
     sample_tasks,
+    task_coordinates,
     task_grid,
 )
 from ._manipulator import POSE_COMPONENT_NAMES, AbstractManipulator
@@ -163,6 +166,13 @@ def _check_constants(m, c: _Checker):
         and len(point) == 3
         and all(isinstance(v, (int, float)) and math.isfinite(v) for v in point),
         f"measurement_point must be 3 finite numbers (m, platform frame), got {point!r}",
+    )
+    tool = getattr(cls, "tool_point", None)
+    c.require(
+        tool is None
+        or (isinstance(tool, (tuple, list)) and len(tool) == 3
+            and all(isinstance(v, (int, float)) and math.isfinite(v) for v in tool)),
+        f"tool_point must be None (the measurement point) or 3 finite numbers (m, platform frame), got {tool!r}",
     )
     for attr, per, names, units in (
         ("stroke", "actuator", m.actuator_names, ("m",) * m.n_actuators),
@@ -327,6 +337,11 @@ def _check_purity(m, params, home, mid, task, c: _Checker):
         )
 
 
+@eqx.filter_jit
+def _task_coordinates_of(m, poses):
+    return jax.vmap(lambda pose: task_coordinates(m, pose))(poses)
+
+
 def _check_round_trips(m, params, tasks, labels, c: _Checker):
     """Inverse then forward kinematics at every task; ``labels[k]`` says where task k is from."""
     ik = inverse_kinematics(m, params, tasks)
@@ -339,9 +354,7 @@ def _check_round_trips(m, params, tasks, labels, c: _Checker):
     )
     residual, mode = at_solutions(fk.configuration, ik.actuators, params)
     residual, mode = np.max(np.abs(np.asarray(residual)), axis=-1), np.asarray(mode)
-    task_error = np.max(
-        np.abs(np.asarray(ik.pose)[:, list(m.task_components)] - np.asarray(tasks)), axis=-1
-    )
+    task_error = np.max(np.abs(np.asarray(_task_coordinates_of(m, ik.pose)) - np.asarray(tasks)), axis=-1)
     pose_error = np.max(np.abs(np.asarray(fk.pose) - np.asarray(ik.pose)), axis=-1)
     lower, upper = (np.asarray(b) for b in m.stroke_bounds)
     q = np.asarray(ik.actuators)

@@ -152,3 +152,32 @@ def test_cli_lists_the_planted_rows_as_outliers(campaign, results, capsys):
     assert code == 0
     after = json.loads(stdout)["after"]["max_position_error_m"]
     assert after <= 1.2 * _error(campaign, results["clean", None, "tsvd"][1].params)
+
+
+@pytest.mark.parametrize("size", [1e-3, 1e-2])
+def test_a_rule_chooses_on_the_clean_data_over_twenty_realisations(size):
+    # 3-PRS, 6-DOF, 64 poses, two blunders of `size` m in random directions, TSVD by GCV:
+    # Huber's result within 20 % of the clean data's at the median of 20 realisations, and the
+    # planted rows the ones found in each. (Chosen on the contaminated problem, GCV picked
+    # k = 6-16 in 3 of 20 at 10 mm, 40-190 um; at k = 30-33 from the nominal start, the robust
+    # iteration broke the kinematics in 3 of 20.)
+    robot = jaxcal.ThreePRS()
+    measurement = jaxcal.Measurement(dof=6, tool_point=robot.measurement_point)
+    targets = jaxcal.task_grid(robot, 5)
+    ratios = []
+    for seed in range(20):
+        error_key, data_key, blunder_key = jax.random.split(jax.random.PRNGKey(100 + seed), 3)
+        true = jaxcal.perturb_parameters(robot.nominal_parameters(), error_key)
+        data, _ = jaxcal.simulate_measurements(robot, true, measurement, data_key, 64)
+        dirty, rows = jaxcal.plant_blunders(data, blunder_key, 2, size)
+        clean = jaxcal.calibrate(jaxcal.CalibrationProblem(robot, measurement, data), "tsvd")
+        robust = jaxcal.calibrate(jaxcal.CalibrationProblem(robot, measurement, dirty, robust="huber"), "tsvd")
+        assert bool(clean.identification.converged) and bool(robust.identification.converged), seed
+        weights = np.asarray(robust.identification.pose_weights)
+        assert set(np.flatnonzero(weights < 0.5).tolist()) == set(np.asarray(rows).tolist()), seed
+
+        def error(result):
+            return float(jaxcal.output_errors(robot, result.params, true, targets).statistics().max_position_error)
+
+        ratios.append(error(robust) / error(clean))
+    assert np.median(ratios) <= 1.2, ratios

@@ -91,16 +91,16 @@ def test_a_broken_model_gets_a_message_naming_what_is_wrong(manipulator, message
 
 
 def test_an_output_range_beyond_the_stroke_is_reported_with_the_leg_that_runs_out():
-    # z up to 0.75 m: 150 mm above home; the legs (0.674 m at home, 0.175 m of stroke left)
-    # cannot reach it with the platform tilted.
+    # The tool (100 mm above the platform) up to z = 0.85 m: the platform 150 mm above home;
+    # the legs (0.674 m at home, 0.175 m of stroke left) cannot reach it with the platform tilted.
     wide = Hexapod(
-        output_range=((-0.05, 0.05), (-0.05, 0.05), (0.56, 0.75), *Hexapod.output_range[3:])
+        output_range=((-0.05, 0.05), (-0.05, 0.05), (0.65, 0.85), *Hexapod.output_range[3:])
     )
     with pytest.raises(ManipulatorContractError) as error:
         check_manipulator(wide)
     message = str(error.value)
     assert "the output range is not reachable inside the stroke" in message
-    assert "m is outside [0, 0.35] m" in message and "z=0.75 m" in message
+    assert "m is outside [0, 0.35] m" in message and "z=0.85 m" in message
 
 
 def test_labels_of_the_wrong_length_are_reported():

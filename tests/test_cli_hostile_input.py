@@ -411,7 +411,7 @@ def test_params_prints_the_stroke_and_the_output_range(capsys):
     code, out, _ = run(capsys, "params", "--model", "3prs")
     assert code == 0
     assert "stroke (m):" in out and re.search(r"^  q2 +\[0, 0\.3\]$", out, re.MULTILINE)
-    assert "output range:" in out and re.search(r"^  z +\[-0\.26, -0\.2\] m$", out, re.MULTILINE)
+    assert "output range:" in out and re.search(r"^  z +\[-0\.36, -0\.3\] m$", out, re.MULTILINE)
 
 
 def test_identifiability_prints_the_singular_values(capsys):

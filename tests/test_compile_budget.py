@@ -136,7 +136,7 @@ def test_the_other_commands_build_few_programs(measurement_files, capsys):
         code, _, _ = run_cli(capsys, "calibrate", files["3prs", 40], "--model", "3prs", "--out", calibrated)
         assert code == 0
     targets = folder / "targets.csv"
-    targets.write_text("z[m],alpha[rad],beta[rad]\n-0.23,0.01,0.02\n-0.22,-0.05,0.1\n-0.25,0.2,-0.1\n")
+    targets.write_text("z[m],alpha[rad],beta[rad]\n-0.33,0.01,0.02\n-0.32,-0.05,0.1\n-0.35,0.2,-0.1\n")
     flows = {
         "simulate": ["simulate", "--model", "3prs", "--dof", "5", "--poses", 30, "--seed", 3,
                      "--out", folder / "s.csv", "--truth", folder / "s.json"],

@@ -36,6 +36,16 @@ def _circle(radius, azimuths):
     return radius * np.stack([np.cos(azimuths), np.sin(azimuths), np.zeros(6)], axis=-1)
 
 
+#: The tool point (platform frame, m): task poses are its poses.
+TOOL = np.array([0.0, 0.0, 0.1])
+
+
+def _platform_pose(tool_pose):
+    """The platform pose whose tool point has the pose ``tool_pose`` (6,)."""
+    tool_pose = np.asarray(tool_pose, dtype=float)
+    return np.concatenate([tool_pose[:3] - _rotation(*tool_pose[3:]) @ TOOL, tool_pose[3:]])
+
+
 def _leg_lengths(pose, base, platform):
     return np.linalg.norm(pose[:3] + platform @ _rotation(*pose[3:]).T - base, axis=-1)
 
@@ -93,7 +103,7 @@ def test_forward_kinematics_inverts_the_leg_lengths(hexapod, unit, seed):
     # kinematics from home must find that pose again.
     params = perturbed_parameters(hexapod.nominal_parameters(), jax.random.PRNGKey(seed))
     lower, upper = (np.asarray(b) for b in hexapod.output_range_bounds)
-    pose = lower + np.asarray(unit) * (upper - lower)
+    pose = _platform_pose(lower + np.asarray(unit) * (upper - lower))
     q = _leg_lengths(pose, np.asarray(params.base_joint), np.asarray(params.platform_joint))
     q = q - np.asarray(params.leg_offset)
     fk = jaxcal.forward_kinematics(hexapod, params, jnp.asarray(q))
@@ -105,13 +115,13 @@ def test_output_range_is_inside_the_stroke_and_far_from_singularities(hexapod):
     params = hexapod.nominal_parameters()
     report = jaxcal.check_workspace(hexapod, params, 4)  # 4096 poses, corners included
     assert report.all_ok
-    # Condition numbers measured 8.65 (loop closure) and 6.74 (inverse kinematics).
+    # Condition numbers measured 8.74 (loop closure) and 6.72 (inverse kinematics).
     assert float(jnp.max(report.constraint_condition)) < 20.0
     assert float(jnp.max(report.inverse_condition)) < 20.0
     # The stroke margins, from NumPy leg lengths at every grid pose: the legs stay at least
-    # 15 mm from either end of their 0-0.35 m stroke (measured: 29 mm and 20 mm).
+    # 15 mm from either end of their 0-0.35 m stroke (measured: 29 mm and 23 mm).
     base, platform = _circle(0.5, BASE_AZIMUTHS), _circle(0.3, PLATFORM_AZIMUTHS)
-    strokes = np.array([_leg_lengths(p, base, platform) for p in np.asarray(report.tasks)])
+    strokes = np.array([_leg_lengths(_platform_pose(p), base, platform) for p in np.asarray(report.tasks)])
     strokes -= np.asarray(params.leg_offset)
     assert 0.015 < strokes.min() and strokes.max() < 0.35 - 0.015
     ik = jaxcal.inverse_kinematics(hexapod, params, report.tasks)

@@ -23,14 +23,19 @@ def test_closed_form_inverse_kinematics_closes_the_loops(name):
     # constraint itself, then check the Newton solution against it.
     manipulator = jaxcal.get_model(name)
     params = manipulator.nominal_parameters()
+    # The closed form takes the platform frame's task coordinates, inverse kinematics the
+    # tool's: at the platform frame's task of the inverse kinematics' pose, the two agree.
+    components = jnp.asarray(manipulator.task_components)
     for task in jaxcal.task_grid(manipulator, 4):
-        configuration, actuators = manipulator.closed_form_inverse_kinematics(task)
+        ik = jaxcal.inverse_kinematics(manipulator, params, task)
+        assert bool(ik.converged)
+        np.testing.assert_allclose(jaxcal.task_coordinates(manipulator, ik.pose), task, atol=1e-13)
+        platform = ik.pose[components]
+        configuration, actuators = manipulator.closed_form_inverse_kinematics(platform)
         loops = manipulator.constraint(configuration, actuators, params)
         np.testing.assert_allclose(loops, 0.0, atol=1e-14)
         pose = manipulator.platform_pose(configuration, params)
-        np.testing.assert_allclose(pose[jnp.asarray(manipulator.task_components)], task, atol=1e-14)
-        ik = jaxcal.inverse_kinematics(manipulator, params, task)
-        assert bool(ik.converged)
+        np.testing.assert_allclose(pose[components], platform, atol=1e-14)
         np.testing.assert_allclose(ik.actuators, actuators, atol=1e-13)
 
 
@@ -48,7 +53,7 @@ def test_inverse_then_forward_round_trip(name, unit, seed):
     fk = jaxcal.forward_kinematics(manipulator, params, ik.actuators)
     assert bool(fk.converged)
     np.testing.assert_allclose(fk.pose, ik.pose, atol=1e-11)
-    np.testing.assert_allclose(fk.pose[jnp.asarray(manipulator.task_components)], task, atol=1e-11)
+    np.testing.assert_allclose(jaxcal.task_coordinates(manipulator, fk.pose), task, atol=1e-11)
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
@@ -58,7 +63,7 @@ def test_forward_then_inverse_round_trip(name):
     tasks = jaxcal.sample_tasks(manipulator, jax.random.PRNGKey(1), 8)
     actuators = jaxcal.inverse_kinematics(manipulator, params, tasks).actuators
     fk = jaxcal.forward_kinematics(manipulator, params, actuators)
-    ik = jaxcal.inverse_kinematics(manipulator, params, fk.pose[:, jnp.asarray(manipulator.task_components)])
+    ik = jaxcal.inverse_kinematics(manipulator, params, jax.vmap(lambda p: jaxcal.task_coordinates(manipulator, p))(fk.pose))
     np.testing.assert_allclose(ik.actuators, actuators, atol=1e-12)
 
 
@@ -92,7 +97,7 @@ def test_three_prs_parasitic_motion_matches_closed_form():
     # Nominal 3-PRS: gamma is tied to the tilts by tan(gamma) = -sin(a) sin(b) / (cos a + cos b).
     manipulator = jaxcal.ThreePRS()
     params = manipulator.nominal_parameters()
-    task = jnp.array([-0.23, 0.3, -0.2])
+    task = jnp.array([-0.33, 0.3, -0.2])
     ik = jaxcal.inverse_kinematics(manipulator, params, task)
     a, b = 0.3, -0.2
     np.testing.assert_allclose(

@@ -158,7 +158,7 @@ def test_round_trip_simulate_calibrate_evaluate_compensate(capsys, tmp_path, mod
     manipulator = jaxcal.get_model(model)
     lower, upper = (np.asarray(b) for b in manipulator.output_range_bounds)
     targets = lower + (upper - lower) * np.array([[0.2] * len(lower), [0.5] * len(lower), [0.9] * len(lower)])
-    outside = upper + 0.5 * (upper - lower)  # far outside the workspace
+    outside = upper + 2.0 * (upper - lower)  # far outside the workspace
     targets_file = tmp_path / "targets.csv"
     header = ",".join(f"{n}[{u}]" for n, u in zip(manipulator.task_names, manipulator.task_units))
     targets_file.write_text(header + "\n" + "\n".join(",".join(repr(float(v)) for v in row) for row in [*targets, outside]) + "\n")
@@ -174,7 +174,11 @@ def test_round_trip_simulate_calibrate_evaluate_compensate(capsys, tmp_path, mod
     q = jnp.array([[float(r[f"{n}[m]"]) for n in manipulator.actuator_names] for r in rows[:3]])
     achieved = jaxcal.forward_kinematics(manipulator, true, q)
     assert bool(achieved.converged.all())
-    reached = np.asarray(achieved.pose[:, jnp.asarray(manipulator.task_components)])
+    # The tool's task coordinates (jaxcal.task_coordinates: the tool pose's components).
+    def tool_task(poses):
+        return np.asarray([jaxcal.task_coordinates(manipulator, pose) for pose in poses])
+
+    reached = tool_task(achieved.pose)
     nominal_commands = jaxcal.inverse_kinematics(manipulator, manipulator.nominal_parameters(), jnp.asarray(targets)).actuators
-    uncompensated = np.asarray(jaxcal.forward_kinematics(manipulator, true, nominal_commands).pose[:, jnp.asarray(manipulator.task_components)])
+    uncompensated = tool_task(jaxcal.forward_kinematics(manipulator, true, nominal_commands).pose)
     assert np.max(np.abs(reached - targets)) < 0.1 * np.max(np.abs(uncompensated - targets))

@@ -122,6 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--base", choices=IDENTIFIED_SETS, default="complete",
                    help="identify the 6-DOF base set of the complete model, or the base set of "
                    "the measurement used (complete)")
+    p.add_argument("--second-stage", choices=("auto", "off"), default="auto",
+                   help="auto: where the nominal geometry hides parameters a real machine shows (the tracker), a "
+                   "second stage on the generic base set from the first stage's result; off: the base set only (auto)")
     p.add_argument("--robust", choices=tuple(ROBUST_LOSSES),
                    help="robust identification against blunders: poses re-weighted by their residuals "
                    "(IRLS); result.json lists the down-weighted rows under 'outliers'")

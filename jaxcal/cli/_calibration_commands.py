@@ -4,9 +4,9 @@ import os
 import sys
 
 from .._errors import JaxcalInputError
-from .._manipulator import nominal_parameters_of
+from .._manipulator import nominal_parameters_of, tool_point_of
 from .._simulation import keys_from_seed
-from ._common import ComputationFailed, emit, error_line, model
+from ._common import ComputationFailed, emit, error_line, model, task_error_line
 
 
 def check_simulation_options(args) -> None:
@@ -160,9 +160,8 @@ def calibrate(args) -> None:
     file = jaxcal.read_measurements(args.measurements, manipulator)
     setup = jaxcal.measurement_setup(file, manipulator, args.position_std, args.orientation_std)
     manipulator, measurement = setup.manipulator, setup.measurement  # with its frames, where the file asks
-    identified = jaxcal.resolve_second_stage(manipulator, measurement, args.base) or jaxcal.resolve_identified(
-        manipulator, measurement, args.base
-    )
+    second = jaxcal.resolve_second_stage(manipulator, measurement, args.base) if args.second_stage == "auto" else ()
+    identified = second or jaxcal.resolve_identified(manipulator, measurement, args.base)
     if file.data.measured.size < len(identified):
         raise JaxcalInputError(
             f"{args.measurements}: {file.data.n_poses} poses x {file.dof} components = "
@@ -188,7 +187,8 @@ def calibrate(args) -> None:
     # bucket reuses every compiled program.
     data = file.data.padded_to(pose_bucket(file.data.n_poses))
     problem = jaxcal.CalibrationProblem(  # identified named: the stages are resolved
-        manipulator, measurement, data, args.base, reference=setup.reference, robust=robust, prior=prior
+        manipulator, measurement, data, args.base, reference=setup.reference, robust=robust, prior=prior,
+        second_stage=second,
     )
     result = jaxcal.calibrate(problem, args.method, parameter, args.rule, **options)
     uncertainty = jaxcal.parameter_uncertainty(result.problem, result.identification, result.pilot)
@@ -207,7 +207,9 @@ def calibrate(args) -> None:
     diagnostics = payload["diagnostics"]
     stages = ""
     if result.first_stage is not None:
-        stages = f"; {len(problem.identified)} then {result.problem.n_identified} parameters (two stages)"
+        stages = (f"; {len(problem.identified)} then {result.problem.n_identified} parameters (two stages: the first "
+                  f"from {float(result.first_stage.initial_residual_norm):.4g} to "
+                  f"{float(result.first_stage.final_residual_norm):.4g})")
     summary = (
         f"{args.method} on {file.data.n_poses} poses ({file.dof}-DOF): {diagnostics['status']} after "
         f"{diagnostics['iterations']} iterations; weighted residual {diagnostics['residual_norm_before']:.4g} -> "
@@ -261,17 +263,19 @@ def evaluate(args) -> None:
         "model": manipulator.name,
         "targets": int(targets.shape[0]),
         "measurement_point_m": list(manipulator.measurement_point),
-        "before": before.as_dict(),
-        "after": after.as_dict(),
+        "tool_point_m": list(tool_point_of(manipulator)),
+        "before": before.as_dict(manipulator),
+        "after": after.as_dict(manipulator),
     }
     rows = [("before", before), ("after", after)]
     if args.align:
         aligned = jaxcal.output_errors(manipulator, identified, true, targets, align=True).statistics()
-        payload["after_aligned"] = aligned.as_dict()
+        payload["after_aligned"] = aligned.as_dict(manipulator)
         rows.append(("aligned", aligned))
-    lines = [f"output errors of {manipulator.name} over {targets.shape[0]} targets of the output range "
-             "(tilt: of the tool axis, spin: about it" + ("; aligned: after calibration, less the best rigid motion"
-                                                         if args.align else "") + "):"]
+    tool = ", ".join(f"{v:g}" for v in tool_point_of(manipulator))
+    lines = [f"output errors of {manipulator.name} over {targets.shape[0]} targets of the output range, at the tool "
+             f"point ({tool}) m of the platform frame (against the pose the model predicts; tilt: of the tool axis, "
+             "spin: about it" + ("; aligned: after calibration, less the best rigid motion" if args.align else "") + "):"]
     if _instrument_frame(args.params) and not args.align:
         lines.append("  (the result is from instrument-frame data, whose base frame the datum fixes only to within the "
                      "weakest geometric combinations: --align shows the errors that remain once a set-up fixes the frame)")
@@ -280,6 +284,7 @@ def evaluate(args) -> None:
             lines.append(f"  {label:<6} {int(errors.n_failed)} of {targets.shape[0]} targets not reached: no statistics")
         else:
             lines.append(f"  {label:<6} {error_line(errors)}")
+            lines.append(f"  {'':<6} {task_error_line(errors, manipulator)}")
     emit(args, payload, "\n".join(lines))
     failed = [f"{int(e.n_failed)} of {targets.shape[0]} targets not reached {label} calibration"
               for label, e in (("before", before), ("after", after)) if int(e.n_failed)]
@@ -321,7 +326,8 @@ def compensate(args) -> None:
     def first(tree):
         return jax.tree_util.tree_map(lambda a: np.asarray(a)[:count], tree)
 
-    ik = first(jaxcal.inverse_kinematics(manipulator, params, padded))
+    padded_ik = jaxcal.inverse_kinematics(manipulator, params, padded)
+    ik = first(padded_ik)
     reachable = ik.converged & ik.within_stroke
     in_range = first(jaxcal.within_output_range(manipulator, padded))
     if not reachable.any():
@@ -329,7 +335,8 @@ def compensate(args) -> None:
             f"none of the {targets.shape[0]} targets of {args.targets} is in the workspace of the calibrated "
             f"model (inverse kinematics failed or left the stroke); {args.out} was not written"
         )
-    text = commands_csv(manipulator, targets, ik, in_range, {"parameters": args.params, "targets": args.targets})
+    tool = first(jaxcal.tool_poses(manipulator, padded_ik.pose))
+    text = commands_csv(manipulator, targets, ik, in_range, {"parameters": args.params, "targets": args.targets}, tool)
     # What the compensation corrects: the errors the nominal commands would leave on the
     # machine the identified parameters describe.
     correction = first(jaxcal.output_errors(manipulator, nominal_parameters_of(manipulator), params, padded))

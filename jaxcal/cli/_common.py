@@ -43,3 +43,13 @@ def error_line(errors) -> str:
     if failed:
         line += f" ({failed} of {int(errors.n_targets)} targets not reached, not counted)"
     return line
+
+
+def task_error_line(errors, manipulator) -> str:
+    """The largest task error of each task coordinate (the achieved tool's task coordinates
+    minus the targets), in um and urad."""
+    parts = []
+    for name, unit, value in zip(manipulator.task_names, manipulator.task_units, errors.max_task_error):
+        scaled, shown = float(value) * 1e6, "um" if unit == "m" else "urad"
+        parts.append(f"{name} {scaled:.3f} {shown}")
+    return "task error max (tool vs target): " + ", ".join(parts)

@@ -81,6 +81,8 @@ class Hexapod(AbstractManipulator):
     #: or workpiece sits, so that errors are reported where the work is done, lever arm of the
     #: orientation errors included. (6-DOF identifiability does not depend on the point.)
     measurement_point: ClassVar[tuple] = (0.0, 0.0, 0.1)
+    #: The tool centre point (m): the same point; task x, y, z are its position.
+    tool_point: ClassVar[tuple] = (0.0, 0.0, 0.1)
     #: The flat indices each base set leaves out, per measured DOF, at the default geometry
     #: (:func:`jaxcal.base_parameter_indices`) and at the generic one
     #: (:func:`jaxcal.generic_base_indices`): shipped, so that a first calibration does not build
@@ -96,7 +98,7 @@ class Hexapod(AbstractManipulator):
     platform_pair_angle: float = 30.0
     home_height: float = 0.6
     stroke: tuple = ((0.0, 0.35),) * 6
-    output_range: tuple = ((-0.05, 0.05), (-0.05, 0.05), (0.56, 0.64)) + (
+    output_range: tuple = ((-0.05, 0.05), (-0.05, 0.05), (0.65, 0.73)) + (
         (-math.radians(10.0), math.radians(10.0)),
     ) * 3
 

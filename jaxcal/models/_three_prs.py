@@ -87,7 +87,7 @@ class ThreePRS(AbstractManipulator):
       240 deg). Another value keeps the layout mirror-symmetric about rail 1 (``pi / 2`` is a
       T: rails at 0, 90 and 180 deg); the design studies (:mod:`jaxcal.design`) vary it.
     - `stroke`: per actuator ``(lower, upper)``, m.
-    - `output_range`: ``(lower, upper)`` of z (m), alpha and beta (rad).
+    - `output_range`: ``(lower, upper)`` of the tool's z (m), alpha and beta (rad).
     """
 
     name: ClassVar[str] = "3prs"
@@ -97,6 +97,8 @@ class ThreePRS(AbstractManipulator):
     task_components: ClassVar[tuple] = (2, 3, 4)
     #: Measured point in the platform frame (m): the spindle nose, 100 mm below the centre.
     measurement_point: ClassVar[tuple] = (0.0, 0.0, -0.1)
+    #: The tool centre point (m): the spindle nose; task z is its height.
+    tool_point: ClassVar[tuple] = (0.0, 0.0, -0.1)
     #: The flat indices each base set leaves out, per measured DOF, at the default geometry
     #: (:func:`jaxcal.base_parameter_indices`) and at the generic one
     #: (:func:`jaxcal.generic_base_indices`): shipped, so that a first calibration does not build
@@ -112,7 +114,7 @@ class ThreePRS(AbstractManipulator):
     rail_spacing: float = 2.0 * math.pi / 3.0
     stroke: tuple = ((0.0, 0.30),) * 3
     output_range: tuple = (
-        (-0.26, -0.20),
+        (-0.36, -0.30),
         (-math.radians(20.0), math.radians(20.0)),
         (-math.radians(20.0), math.radians(20.0)),
     )
@@ -160,7 +162,7 @@ class ThreePRS(AbstractManipulator):
         return configuration
 
     def home_configuration(self):
-        z = float(np.mean(self.output_range[0]))
+        z = float(np.mean(self.output_range[0])) - self.tool_point[2]  # the platform's, below the tool's
         return jnp.array([0.0, 0.0, z, 0.0, 0.0, 0.0])
 
     def closed_form_inverse_kinematics(self, task):
