@@ -13,7 +13,7 @@ output error the calibrated model makes when driven by them (position and tilt a
 point, against the pose exact compensation reaches), so a user can pick ``G``: doubling ``G``
 divides the error by about 4. The corrections vary far less than the commands (the nominal
 inverse kinematics carries the curvature), so interpolating them is far more accurate: on the
-3-PRS at ``G = 5``, 0.5 mm of command error against well under a micrometre.
+3-PRS at ``G = 5``, 1.2 mm of command error against 3 micrometres.
 """
 
 import itertools
