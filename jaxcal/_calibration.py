@@ -15,7 +15,7 @@ import numpy as np
 
 from ._errors import JaxcalInputError
 from ._identifiability import identifiability
-from ._identification import IdentificationResult, identify, raise_if_failed, status_names
+from ._identification import RESULTS, IdentificationResult, identify, raise_if_failed, status_names
 from ._methods import (
     DEFAULT_METHOD, DEFAULT_RULE, METHODS, ROBUST_MAX_ITERATIONS, check_method, check_rule, make_solver,
 )
@@ -162,6 +162,19 @@ def settled_problem(problem: CalibrationProblem, pose_weights) -> CalibrationPro
     )
 
 
+def rejecting_most(problem: CalibrationProblem, identification: IdentificationResult) -> IdentificationResult:
+    """``identification`` with status ``robust_rejected_most`` where its problem is robust and
+    more than half its poses (of positive row weight) ended below the outlier weight; as it is
+    otherwise (see :class:`jaxcal.RESULTS`)."""
+    if problem.robust is None:
+        return identification
+    active = np.asarray(problem.data.row_weights) > 0
+    rejected = active & (np.asarray(identification.pose_weights) < OUTLIER_WEIGHT)
+    if rejected.sum() * 2 <= active.sum():
+        return identification
+    return eqx.tree_at(lambda r: r.status, identification, RESULTS.robust_rejected_most)
+
+
 def _robust_choice(problem, method, rule, grid, first: ParameterChoice, **options):
     """``(choice, identification, problem)`` of a robust ``problem``: the parameter chosen on
     the clean data the robust pilot's weights leave (:func:`settled_problem`), the clean data
@@ -256,6 +269,7 @@ def calibrate(
         value, pilot_result = choice.value, choice.pilot
     else:
         identification = identify(problem, make_solver(method, value), **options)
+    identification = rejecting_most(problem, identification)
     result = CalibrationResult(
         identification, problem, method, value, None if choice is None else rule, choice, pilot_result,
         staged.first_stage, calibration_warnings(problem, method, choice, staged.first_stage, first_count), first_count,

@@ -25,7 +25,11 @@ It stops with one of the :class:`RESULTS`:
 - ``max_iterations``: ``max_iterations`` updates were applied without that;
 - ``diverged``: an update, or the residual norm of the iterate it gave, was non-finite, or that
   norm grew to more than ``divergence_factor`` times its starting value;
-- ``kinematics_failed``: forward kinematics failed at some pose for the updated parameters.
+- ``kinematics_failed``: forward kinematics failed at some pose for the updated parameters;
+- ``robust_rejected_most``: set by :func:`jaxcal.calibrate`, never by the loop: a robust
+  identification that ended with more than half its poses down-weighted as outliers (a scale
+  that does not fit the data: ``robust-scale stated`` with a noise std far below the real
+  one). Its parameters fit the few poses kept, and it is a failure.
 
 On any result but ``converged`` the parameters returned are the iterate with the smallest
 residual norm met on the way (the start at worst): a failed identification never hands back
@@ -56,10 +60,14 @@ class RESULTS(eqx.Enumeration):
     max_iterations = "the updates did not fall below the step tolerance within max_iterations updates"
     diverged = "the residual grew past divergence_factor times its starting value, or became non-finite"
     kinematics_failed = "forward kinematics failed at some pose for the updated parameters"
+    robust_rejected_most = (
+        "the robust loss down-weighted most of the data (more than half the poses below the outlier weight): "
+        "the result fits the few poses it kept, not the data"
+    )
 
 
 #: Names of the :class:`RESULTS`, in their order.
-STATUS_NAMES = ("converged", "max_iterations", "diverged", "kinematics_failed")
+STATUS_NAMES = ("converged", "max_iterations", "diverged", "kinematics_failed", "robust_rejected_most")
 
 
 def status_names(status) -> np.ndarray:

@@ -181,3 +181,21 @@ def test_a_rule_chooses_on_the_clean_data_over_twenty_realisations(size):
 
         ratios.append(error(robust) / error(clean))
     assert np.median(ratios) <= 1.2, ratios
+
+
+def test_a_robust_fit_that_rejects_most_poses_is_a_failure(campaign, capsys, tmp_path):
+    # The stated noise std as the scale, from the nominal start (0.1 mm of geometric error
+    # against 5 um of noise): every pose is an outlier at once, the iteration stops with
+    # nothing left to fit. That is a failure (status, exit 1, no parameters), not a result.
+    out = tmp_path / "rejected.json"
+    code, _, err = run_cli(capsys, "calibrate", campaign["clean"], "--model", "3prs", "--robust", "tukey",
+                           "--robust-scale", "stated", "--out", out)
+    assert code == 1 and "robust_rejected_most" in err, err
+    result = json.loads(out.read_text())
+    assert result["diagnostics"]["status"] == "robust_rejected_most"
+    assert not result["diagnostics"]["converged"]
+    assert "identified_parameters" not in result or not result["identified_parameters"]
+    # With the median scale (the default) the same data calibrate.
+    code, _, err = run_cli(capsys, "calibrate", campaign["clean"], "--model", "3prs", "--robust", "tukey",
+                           "--out", tmp_path / "kept.json")
+    assert code == 0, err
