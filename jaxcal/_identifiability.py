@@ -16,7 +16,8 @@ matrix is nonsingular. jaxcal does it from the stacked, weighted identification 
    (Businger-Golub: at each step the column with the largest norm orthogonal to those already
    chosen): the first ``rank`` pivots. Ties (equal norms to 1e-9 relative, as for two columns
    with the same effect) go to the parameter that comes first in the flat order, so models list
-   the parameters they would rather keep (actuator offsets, link lengths) first. Every other parameter ``j`` is written as the combination of base
+   the parameters they would rather keep (actuator offsets, link lengths) first; where three or
+   more combine with unequal norms the pivoting, not the order, decides. Every other parameter ``j`` is written as the combination of base
    columns that reproduces its effect, ``J_j = sum_k c_jk J_k``: a change of ``p_j`` is
    indistinguishable from changes ``c_jk p_j`` of the base parameters, so what is identified
    is the combination ``p_k + sum_j c_jk p_j``.

@@ -111,3 +111,27 @@ def test_the_command_line_reports_a_bad_model_path_with_exit_status_2(tmp_path, 
     code = main(["params", "--model", f"{tmp_path}{os.sep}nothing.py:Robot"])
     _, err = capsys.readouterr()
     assert code == 2 and "not found" in err and "Traceback" not in err
+
+
+def test_every_help_names_both_forms_of_a_model_of_ones_own():
+    # Every command that takes --model says, in its --help, how to name a model of one's own.
+    import argparse
+
+    from jaxcal.cli import build_parser
+
+    def commands(parser, prefix=()):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    yield from commands(sub, (*prefix, name))
+        yield prefix, parser
+
+    checked = 0
+    for name, parser in commands(build_parser()):
+        model = [a for a in parser._actions if "--model" in a.option_strings]
+        if not model:
+            continue
+        text = " ".join(parser.format_help().split())
+        assert "path/to/robot.py:ClassName" in text and "package.module:ClassName" in text, name
+        checked += 1
+    assert checked >= 10, checked

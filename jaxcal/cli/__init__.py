@@ -59,7 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
         return p
 
     def model_option(p):
-        p.add_argument("--model", required=True, help=f"one of: {', '.join(sorted(MODELS))}")
+        p.add_argument("--model", required=True,
+                       help=f"a built-in model ({', '.join(sorted(MODELS))}), or a model of your own: "
+                       "path/to/robot.py:ClassName or package.module:ClassName")
 
     def frame_options(p, verb):
         p.add_argument("--frame", choices=("base", "instrument"), default="base",
@@ -171,7 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=None,
                    help="realisations the findings are judged over (24; --quick: 8; 0: none)")
     p.add_argument("--model", action="append",
-                   help="a model to study (repeatable; default: the reference study's 3prs and ru-pus-prs)")
+                   help="a model to study, built-in or path/to/robot.py:ClassName or package.module:ClassName "
+                   "(repeatable; default: the reference study's 3prs and ru-pus-prs)")
     p.add_argument("--force", action="store_true",
                    help="replace a non-empty output directory (an earlier run) as a whole")
     return parser
