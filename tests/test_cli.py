@@ -49,6 +49,23 @@ def test_identifiability_reports_rank_33_for_the_three_prs(capsys):
         assert key in payload
     assert (payload["model"], payload["dof"], payload["n_params"], payload["rank"]) == ("3prs", 6, 36, 33)
     assert len(payload["identifiable"]) == 33 and len(payload["unidentifiable"]) == 3
+    # The set calibrate will identify, and why: the 3-PRS's nominal geometry hides nothing.
+    assert len(payload["calibrate"]["identified"]) == 33 and payload["calibrate"]["second_stage"] == []
+
+
+def test_identifiability_shows_the_set_calibrate_identifies_in_two_stages(capsys):
+    # The tracker: rank 29 at the nominal geometry, 35 in the second stage, the six axis
+    # directions the nominal design hides (its RU axes meet exactly).
+    code, out, _ = run(capsys, "identifiability", "--model", "ru-pus-prs", "--dof", "6", "--json")
+    assert code == 0
+    plan = json.loads(out)["calibrate"]
+    assert len(plan["identified"]) == 29 and len(plan["second_stage"]) == 35
+    assert sorted(plan["second_stage_adds"]) == sorted(
+        ["column_axis_tilt.about_x", "column_axis_tilt.about_y", "first_axis_direction.azimuth",
+         "first_axis_direction.elevation", "second_axis_direction.azimuth", "second_axis_direction.elevation"]
+    )
+    code, out, _ = run(capsys, "identifiability", "--model", "3prs", "--dof", "5")
+    assert code == 0 and "33 parameters, of which this measurement sees 32 directions" in out
 
 
 @pytest.mark.parametrize(

@@ -425,7 +425,7 @@ def test_the_readme_says_what_the_text_output_shows():
     with open(os.path.join(ROOT, "README.md")) as handle:
         readme = handle.read()
     assert "| `jaxcal params --model M` | the nominal geometric parameters, names and units, stroke and output range |" in readme
-    assert "singular values, condition number |" in readme
+    assert "singular values, condition number; the set `calibrate` identifies" in readme
 
 
 def test_commands_csv_has_unique_columns(capsys, files, tmp_path):

@@ -88,6 +88,32 @@ def fk(args) -> None:
     emit(args, payload, "\n".join(lines))
 
 
+def _calibrated_set(manipulator, measurement, payload, rank: int) -> str:
+    """The line (and ``payload["calibrate"]``) saying which set ``jaxcal calibrate`` identifies
+    under its defaults (``--base complete``, ``--second-stage auto``), and why."""
+    import jaxcal
+
+    names = jaxcal.parameter_names(nominal_parameters_of(manipulator))
+    first = jaxcal.resolve_identified(manipulator, measurement, "complete")
+    second = jaxcal.resolve_second_stage(manipulator, measurement, "complete")
+    payload["calibrate"] = {
+        "identified": [names[i] for i in first],
+        "second_stage": [names[i] for i in second],
+        "second_stage_adds": [names[i] for i in second if i not in set(first)],
+    }
+    line = (f"  calibrate identifies the 6-DOF base set of the complete model at the nominal geometry: "
+            f"{len(first)} parameters")
+    if rank < len(first):
+        line += (f", of which this measurement sees {rank} directions (the rest: held at their reference by TSVD "
+                 "and RE, left free by LS)")
+    if second:
+        added = payload["calibrate"]["second_stage_adds"]
+        line += (f"; then, from that first stage's result, the generic base set ({len(second)}: the nominal geometry "
+                 f"hides {len(added)} that a real machine shows: {', '.join(added)}); --second-stage off keeps the "
+                 f"{len(first)}")
+    return line
+
+
 def identifiability(args) -> None:
     import jaxcal
 
@@ -143,6 +169,7 @@ def identifiability(args) -> None:
             f"base, of the platform frame), which calibrate fixes by as many datum constraints (the geometry closest "
             "to nominal in tolerance units; jaxcal/_frames.py)"
         )
+    lines.append(_calibrated_set(manipulator, measurement, payload, report.rank))
     lines.append("  singular values: " + " ".join(f"{float(v):.4g}" for v in report.singular_values))
     lines.append("  unidentifiable:")
     for item in report.unidentifiable:
