@@ -44,7 +44,6 @@ import math
 import operator
 from typing import NamedTuple
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -56,8 +55,8 @@ from ._kinematics import (
     forward_kinematics,
     inverse_kinematics,
     sample_tasks,
-    task_coordinates,
     task_grid,
+    tool_poses,
 )
 from ._manipulator import POSE_COMPONENT_NAMES, AbstractManipulator
 from ._parameters import AbstractParameters, flatten_parameters, parameter_names
@@ -337,11 +336,6 @@ def _check_purity(m, params, home, mid, task, c: _Checker):
         )
 
 
-@eqx.filter_jit
-def _task_coordinates_of(m, poses):
-    return jax.vmap(lambda pose: task_coordinates(m, pose))(poses)
-
-
 def _check_round_trips(m, params, tasks, labels, c: _Checker):
     """Inverse then forward kinematics at every task; ``labels[k]`` says where task k is from."""
     ik = inverse_kinematics(m, params, tasks)
@@ -354,7 +348,8 @@ def _check_round_trips(m, params, tasks, labels, c: _Checker):
     )
     residual, mode = at_solutions(fk.configuration, ik.actuators, params)
     residual, mode = np.max(np.abs(np.asarray(residual)), axis=-1), np.asarray(mode)
-    task_error = np.max(np.abs(np.asarray(_task_coordinates_of(m, ik.pose)) - np.asarray(tasks)), axis=-1)
+    reached = np.asarray(tool_poses(m, ik.pose))[:, list(m.task_components)]
+    task_error = np.max(np.abs(reached - np.asarray(tasks)), axis=-1)
     pose_error = np.max(np.abs(np.asarray(fk.pose) - np.asarray(ik.pose)), axis=-1)
     lower, upper = (np.asarray(b) for b in m.stroke_bounds)
     q = np.asarray(ik.actuators)

@@ -176,7 +176,7 @@ def test_round_trip_simulate_calibrate_evaluate_compensate(capsys, tmp_path, mod
     assert bool(achieved.converged.all())
     # The tool's task coordinates (jaxcal.task_coordinates: the tool pose's components).
     def tool_task(poses):
-        return np.asarray([jaxcal.task_coordinates(manipulator, pose) for pose in poses])
+        return np.asarray(jaxcal.tool_poses(manipulator, poses))[:, list(manipulator.task_components)]
 
     reached = tool_task(achieved.pose)
     nominal_commands = jaxcal.inverse_kinematics(manipulator, manipulator.nominal_parameters(), jnp.asarray(targets)).actuators
