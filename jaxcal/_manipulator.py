@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._arrays import device_array
+from ._errors import JaxcalInputError
 from ._parameters import AbstractParameters
 
 POSE_COMPONENT_NAMES = ("x", "y", "z", "alpha", "beta", "gamma")
@@ -209,4 +210,13 @@ def tool_point_of(manipulator: AbstractManipulator) -> tuple:
     its ``measurement_point`` where it declares none. Task coordinates are that point's pose
     (see :class:`AbstractManipulator`)."""
     point = manipulator.tool_point if manipulator.tool_point is not None else manipulator.measurement_point
-    return tuple(float(v) for v in point)
+    try:
+        values = tuple(float(v) for v in point)
+    except (TypeError, ValueError):
+        values = ()
+    if len(values) != 3 or not all(np.isfinite(values)):
+        which = "tool_point" if manipulator.tool_point is not None else "measurement_point"
+        raise JaxcalInputError(
+            f"model {manipulator.name!r}: {which} must be 3 finite numbers (m, platform frame), got {point!r}"
+        )
+    return values

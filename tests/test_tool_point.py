@@ -188,3 +188,17 @@ def test_compensate_export_and_evaluate_aim_the_tool(gantry_file, gantry, real, 
     assert report["tool_point_m"] == [0.0, 0.0, -0.2]
     assert max(report["after"]["max_task_error"].values()) < 1e-12
     assert report["before"]["max_task_error"]["z_m"] > 1e-4  # the nominal model misses
+
+
+def test_a_tool_point_that_makes_no_sense_is_refused_in_one_line(gantry_file, gantry, real, tmp_path, capsys):
+    bad = tmp_path / "bad_tool.py"
+    bad.write_text(textwrap.dedent(GANTRY) + "\n\nclass BadTool(Gantry):\n    tool_point: ClassVar[tuple] = (0.0, -0.2)\n")
+    params = tmp_path / "real.json"
+    _write_parameters(params, gantry, real)
+    targets = tmp_path / "targets.csv"
+    targets.write_text("x[m],y[m],z[m]\n0.1,0.0,0.1\n")
+    out = tmp_path / "commands.csv"
+    code, _, err = run_cli(capsys, "compensate", "--model", f"{bad}:BadTool", "--params", params, "--targets", targets,
+                           "--out", out)
+    assert code == 2 and "tool_point must be 3 finite numbers" in err, err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
