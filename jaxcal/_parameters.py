@@ -29,10 +29,16 @@ class AbstractParameters(eqx.Module):
     Subclasses set ``units`` (field name -> ``"m"`` or ``"rad"``, for every field) and
     optionally ``component_labels`` (field name -> names of the entries along the field's last
     axis), so that every entry of the flat parameter vector gets a readable name and a unit.
+
+    ``without_effect`` (optional) maps a field, or one entry's name as :func:`parameter_names`
+    gives it, to the reason it cannot move the platform (a parameter kept for a family of
+    models, say): :func:`jaxcal.testing.check_manipulator` refuses any other parameter that
+    has no effect on the measured pose.
     """
 
     component_labels: ClassVar[dict] = {}
     units: ClassVar[dict] = {}
+    without_effect: ClassVar[dict] = {}
 
 
 def flatten_parameters(params: AbstractParameters):
@@ -61,6 +67,17 @@ def _array_fields(params: AbstractParameters):
             yield from _array_fields(value)
         elif value is not None:
             yield type(params), field.name, value
+
+
+def parameter_fields(params: AbstractParameters) -> list:
+    """``(owner class, field name, slice of the flat vector)`` of every array field, in the
+    flat order (the geometry inside :class:`jaxcal.FramedParameters` by its own fields)."""
+    fields, start = [], 0
+    for owner, field, value in _array_fields(params):
+        size = int(np.size(value))
+        fields.append((owner, field, slice(start, start + size)))
+        start += size
+    return fields
 
 
 def parameter_names(params: AbstractParameters) -> list:

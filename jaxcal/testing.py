@@ -33,6 +33,17 @@ wrong. It returns a summary of what it measured when everything holds.
 7. Batched (vmapped) forward kinematics equals a Python loop over the random poses.
 8. The identification Jacobian (6-DOF, :func:`jaxcal.identification_jacobian`) equals central
    finite differences of forward kinematics.
+9. Meaning, where shapes and round trips cannot tell: every parameter moves the measured pose
+   at the random poses (or is declared in its class's ``without_effect``, with the reason);
+   the units are consistent (scaling every length, the parameters in ``"m"`` and the actuator
+   inputs, by ``1 + s`` scales the platform position by ``1 + s`` and leaves its orientation
+   unchanged; where it does not and one field's unit would make it so, that field is named,
+   and otherwise the departure is reported as ``scale_error``); each stroke
+   is of the order of the travel its output range uses (not 100 times wider: a stroke in mm),
+   and angle ranges lie within +-pi.
+
+A method that raises, or that branches in Python on a traced array (``if x > 0`` inside
+``jit``), fails the check with a message naming the method, its file and line, and the rule.
 
 Time: a few seconds to a minute per model on a 2-core CPU, most of it compilation. The knobs
 are ``n_poses`` (random poses), ``points_per_axis`` (the grid) and ``fd_poses`` (poses of the
@@ -44,6 +55,7 @@ import math
 import operator
 from typing import NamedTuple
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -59,7 +71,14 @@ from ._kinematics import (
     tool_poses,
 )
 from ._manipulator import POSE_COMPONENT_NAMES, AbstractManipulator
-from ._parameters import AbstractParameters, flatten_parameters, parameter_names
+from ._model_errors import describe_model_error, model_source_files
+from ._parameters import (
+    AbstractParameters,
+    flatten_parameters,
+    parameter_fields,
+    parameter_names,
+    parameter_units,
+)
 from ._measurement import Measurement
 from ._simulation import perturb_parameters
 
@@ -79,6 +98,11 @@ class ContractReport(NamedTuple):
     max_inverse_condition: float
     max_round_trip_error: float  # m or rad
     jacobian_error: float  # relative to the Jacobian's largest entry
+    #: Departure from scale covariance, m or rad per unit scale (see the module docstring):
+    #: 0.0 where every length of the model is a parameter in m; otherwise lengths written into
+    #: its code as numbers, or parameters in other units (rad/m), which calibration cannot
+    #: identify or whose datum and simulated errors are not 0.1 mm / 1 mrad.
+    scale_error: float
 
 
 class ManipulatorContractError(AssertionError):
@@ -191,6 +215,11 @@ def _check_constants(m, c: _Checker):
                 np.isfinite(lower) and np.isfinite(upper) and lower < upper,
                 f"{attr} of {name}: ({lower}, {upper}) {unit} is not a finite interval with "
                 "lower < upper",
+            )
+            c.require(
+                unit != "rad" or (lower >= -math.pi - 1e-12 and upper <= math.pi + 1e-12),
+                f"{attr} of {name}: ({lower:.6g}, {upper:.6g}) rad reaches beyond +-pi: "
+                "jaxcal's angles are in rad (degrees?)",
             )
     try:
         hash(m)
@@ -363,12 +392,24 @@ def _check_round_trips(m, params, tasks, labels, c: _Checker):
             f"{m.actuator_names[a]} = {q[k, a]:.6g} m is outside [{lower[a]:.6g}, {upper[a]:.6g}] m"
         )
 
+    ik_residual = np.asarray(ik.residual_norm)
+    solved_but_rejected = ~np.asarray(ik.converged) & (ik_residual <= RESIDUAL_TOLERANCE)
     failures = (
+        (
+            solved_but_rejected,
+            lambda k: (
+                f"inverse kinematics solved the loops at {where(k)} (residual "
+                f"{ik_residual[k]:.3g}), but in_working_mode rejects the solution "
+                f"(configuration {np.asarray(ik.configuration[k]).tolist()}): Newton went from "
+                "inverse_kinematics_guess to another working or assembly mode, or "
+                "in_working_mode is stricter than the output range"
+            ),
+        ),
         (
             ~np.asarray(ik.converged) | (task_error > ROUND_TRIP_TOLERANCE),
             lambda k: (
                 f"inverse kinematics did not converge, first at {where(k)} (residual "
-                f"{float(ik.residual_norm[k]):.3g})"
+                f"{ik_residual[k]:.3g})"
             ),
         ),
         (
@@ -437,6 +478,20 @@ def check_manipulator(
     Returns a :class:`ContractReport` of what it measured; raises
     :class:`ManipulatorContractError` naming what is wrong.
     """
+    try:
+        return _check_manipulator(
+            manipulator, n_poses, seed, rtol, points_per_axis, fd_poses, condition_bound
+        )
+    except ManipulatorContractError:
+        raise
+    except Exception as error:
+        message = describe_model_error(error, model_source_files(manipulator))
+        if message is None:
+            raise
+        raise ManipulatorContractError(f"model {_Checker(manipulator).label}: {message}") from error
+
+
+def _check_manipulator(manipulator, n_poses, seed, rtol, points_per_axis, fd_poses, condition_bound):
     c = _Checker(manipulator)
     c.require(
         isinstance(manipulator, AbstractManipulator),
@@ -474,6 +529,7 @@ def check_manipulator(
     labels = ["random"] * n_poses + ["grid"] * grid.shape[0]
     labels = [f"{label} (perturbed parameters)" for label in labels]
     ik, fk, round_trip_error = _check_round_trips(manipulator, perturbed, tasks, labels, c)
+    _check_stroke_use(manipulator, np.asarray(ik.actuators)[n_poses:], c)
 
     q = ik.actuators[:n_poses]
     for k in range(n_poses):
@@ -483,7 +539,16 @@ def check_manipulator(
             error <= EXECUTION_TOLERANCE and bool(one.converged) == bool(fk.converged[k]),
             f"vmapped forward kinematics differs from a loop at random pose {k} by {error:.3g}",
         )
-    jacobian_error = _check_jacobian(manipulator, perturbed, q[:fd_poses], rtol, c)
+    measurement = Measurement(dof=6, tool_point=manipulator.measurement_point)
+    result = identification_jacobian(manipulator, perturbed, q, measurement)
+    jac = np.asarray(result.jacobian)
+    c.require(
+        bool(np.all(np.asarray(result.converged))) and np.all(np.isfinite(jac)),
+        "the identification Jacobian is not finite, or forward kinematics failed under it",
+    )
+    jacobian_error = _check_jacobian(manipulator, perturbed, q[:fd_poses], jac[:fd_poses], rtol, c)
+    _check_effects(perturbed, jac, c)
+    scale_error = _check_units(manipulator, perturbed, q, fk.configuration[:n_poses], c)
     return ContractReport(
         model=manipulator.name,
         grid_points=int(grid.shape[0]),
@@ -492,19 +557,14 @@ def check_manipulator(
         max_inverse_condition=conditions["inverse_condition"],
         max_round_trip_error=round_trip_error,
         jacobian_error=jacobian_error,
+        scale_error=scale_error,
     )
 
 
-def _check_jacobian(m, params, q, rtol, c: _Checker):
-    """Largest relative difference of the 6-DOF identification Jacobian from central
-    differences of the measured pose (step 1e-6 in every flat parameter)."""
+def _check_jacobian(m, params, q, jac, rtol, c: _Checker):
+    """Largest relative difference of the 6-DOF identification Jacobian ``jac`` at ``q`` from
+    central differences of the measured pose (step 1e-6 in every flat parameter)."""
     measurement = Measurement(dof=6, tool_point=m.measurement_point)
-    result = identification_jacobian(m, params, q, measurement)
-    jac = np.asarray(result.jacobian)
-    c.require(
-        bool(np.all(np.asarray(result.converged))) and np.all(np.isfinite(jac)),
-        "the identification Jacobian is not finite, or forward kinematics failed under it",
-    )
     flat, unflatten = flatten_parameters(params)
     h = 1e-6
 
@@ -527,6 +587,144 @@ def _check_jacobian(m, params, q, rtol, c: _Checker):
             f"(relative, > rtol {rtol:g}), worst in parameter {parameter_names(params)[column]!r}"
         )
     return error
+
+
+#: A parameter whose 0.1 mm / 1 mrad change moves the measured pose by less than this times
+#: the largest parameter's effect has none (the built-in models' least: 2e-5, the tracker's
+#: column axis point along that axis).
+NO_EFFECT_RATIO = 1e-10
+#: Largest departure from scale covariance (m or rad per unit scale, relative to the platform
+#: position's size where that is above 1 m) that counts as rounding (built-in models: 1e-15).
+SCALE_TOLERANCE = 1e-9
+#: A stroke wider than this times the travel its output range uses is refused.
+STROKE_USE_RATIO = 100.0
+
+
+def _check_stroke_use(m, actuators, c: _Checker):
+    """Each stroke is of the order of the travel the output range's grid uses (``actuators``:
+    the grid's inverse kinematics, (n_grid, n_actuators), m)."""
+    lower, upper = (np.asarray(b) for b in m.stroke_bounds)
+    travel = np.max(actuators, axis=0) - np.min(actuators, axis=0)
+    for name, lo, hi, used in zip(m.actuator_names, lower, upper, travel):
+        c.require(
+            (hi - lo) <= STROKE_USE_RATIO * used,
+            f"stroke of {name} ({lo:.6g}, {hi:.6g}) m is {(hi - lo) / max(used, 1e-300):.3g} times "
+            f"the {used:.3g} m of travel its output range uses: jaxcal's lengths are in m "
+            "(a stroke in mm?), and a stroke should bound the actuator's real travel",
+        )
+
+
+def _declared_without_effect(params, names, c: _Checker) -> np.ndarray:
+    """(n_params,) bool: the entries the parameters' ``without_effect`` declares."""
+    declared = np.zeros(len(names), bool)
+    fields = [name.split("[")[0].split(".")[0] for name in names]
+    for owner in {type(params)} | {owner for owner, _, _ in parameter_fields(params)}:
+        for key, reason in getattr(owner, "without_effect", {}).items():
+            hits = [i for i, (name, field) in enumerate(zip(names, fields)) if key in (name, field)]
+            c.require(hits, f"{owner.__name__}.without_effect names {key!r}, which is no parameter")
+            c.require(
+                isinstance(reason, str) and reason.strip(),
+                f"{owner.__name__}.without_effect[{key!r}] must give the reason (a str)",
+            )
+            declared[hits] = True
+    return declared
+
+
+def _check_effects(params, jac, c: _Checker):
+    """Every parameter moves the measured pose (``jac``: (N, 6, n_params) at N poses) by the
+    order its unit implies, unless declared without effect."""
+    names, units = parameter_names(params), parameter_units(params)
+    unit_change = np.asarray([1e-4 if u == "m" else 1e-3 for u in units])
+    effect = np.max(np.abs(jac), axis=(0, 1)) * unit_change  # m or rad
+    none = effect <= NO_EFFECT_RATIO * np.max(effect)
+    declared = _declared_without_effect(params, names, c)
+    for i in np.flatnonzero(none & ~declared):
+        change = "0.1 mm" if units[i] == "m" else "1 mrad"
+        c.fail(
+            f"parameter {names[i]!r} does not move the measured pose at any of {jac.shape[0]} "
+            f"random poses (a {change} change moves it by {effect[i]:.3g} m or rad at most): "
+            "it is no part of the constraint or the platform pose; remove it, or declare it "
+            f"with the reason in {type(params).__name__}.without_effect"
+        )
+    for i in np.flatnonzero(declared & ~none):
+        c.fail(
+            f"parameter {names[i]!r} is declared without effect, but a change of it moves the "
+            f"measured pose by {effect[i]:.3g} m or rad"
+        )
+
+
+def _field_directions(params):
+    """``(names, units, directions (n_fields, n_params))``: each field's entries of the flat
+    parameter vector (its values there, zero elsewhere)."""
+    flat = np.asarray(flatten_parameters(params)[0])
+    names, units, rows = [], [], []
+    for owner, field, entries in parameter_fields(params):
+        row = np.zeros_like(flat)
+        row[entries] = flat[entries]
+        names.append(field)
+        units.append(owner.units[field])
+        rows.append(row)
+    return names, units, np.stack(rows)
+
+
+def _scale_rates(m, params, q, configurations, directions, actuator_rates):
+    """(N, n_directions, 6) derivative of the platform pose at ``q`` (N, n_actuators) along
+    each direction of the flat parameters (row of ``directions``) with the actuator inputs
+    moving at ``actuator_rates[d] * q``."""
+    flat, unflatten = flatten_parameters(params)
+
+    def one(q, x0):
+        def along(direction, rate):
+            def pose(s):
+                return forward_kinematics(m, unflatten(flat + s * direction), q + s * rate * q, x0).pose
+
+            return jax.jvp(pose, (jnp.zeros(()),), (jnp.ones(()),))[1]
+
+        return jax.vmap(along)(directions, actuator_rates)
+
+    return jax.vmap(one)(q, configurations)
+
+
+_scale_rates_program = eqx.filter_jit(_scale_rates)
+
+
+def _check_units(m, params, q, configurations, c: _Checker):
+    """Scale covariance: all lengths (the parameters in m and the actuator inputs) times
+    ``1 + s`` scale the platform position by ``1 + s`` and leave its orientation unchanged.
+    Where they do not and one field's unit would make them, that field is named; otherwise
+    the departure (m or rad per unit scale) is returned, 0.0 when within rounding."""
+    names, units, fields = _field_directions(params)
+    lengths = np.sum(fields[[u == "m" for u in units]], axis=0)
+    directions = np.concatenate([lengths[None], fields])
+    actuator_rates = np.concatenate([[1.0], np.zeros(len(names))])
+    rates = np.asarray(_scale_rates_program(m, params, q, configurations, directions, actuator_rates))
+    poses = np.asarray(forward_kinematics(m, params, q, configurations).pose)
+    expected = np.concatenate([poses[:, :3], np.zeros_like(poses[:, 3:])], axis=1)
+    mismatch = rates[:, 0] - expected  # (N, 6)
+    tolerance = SCALE_TOLERANCE * max(1.0, float(np.max(np.abs(poses[:, :3]))))
+    worst = float(np.max(np.abs(mismatch)))
+    if worst <= tolerance:
+        return 0.0
+    # A field in m that is an angle: its rate should not be there; one in rad that is a
+    # length: its rate is missing.
+    sign = np.asarray([1.0 if u == "m" else -1.0 for u in units])
+    left = np.max(np.abs(mismatch[:, None, :] - sign[None, :, None] * rates[:, 1:]), axis=(0, 2))
+    best = int(np.argmin(left))
+    rule = (
+        "scaling every length (the parameters in 'm' and the actuator inputs) by 1 + s should "
+        "scale the platform position by 1 + s and leave its orientation unchanged; it departs "
+        f"by {worst:.3g} (m or rad per unit s)"
+    )
+    if left[best] <= tolerance:
+        other = "rad" if units[best] == "m" else "m"
+        c.fail(
+            f"parameter field {names[best]!r} has the unit {units[best]!r}, but the model treats "
+            f"it as {'an angle' if other == 'rad' else 'a length'} ({other!r}): {rule}, and by "
+            f"{left[best]:.3g} with {names[best]!r} in {other!r}"
+        )
+    # No one unit explains it: lengths written into the code as numbers, or parameters in
+    # other units (rad/m); allowed, and reported.
+    return worst
 
 
 __all__ = ["ContractReport", "ManipulatorContractError", "ROUND_TRIP_TOLERANCE", "check_manipulator"]

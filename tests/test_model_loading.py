@@ -135,3 +135,41 @@ def test_every_help_names_both_forms_of_a_model_of_ones_own():
         assert "path/to/robot.py:ClassName" in text and "package.module:ClassName" in text, name
         checked += 1
     assert checked >= 10, checked
+
+
+BROKEN_METHODS = """
+from typing import ClassVar
+
+import jaxcal
+
+class Branches(jaxcal.ThreePRS):
+    name: ClassVar[str] = "branches"
+    def constraint(self, configuration, actuators, params):
+        residual = jaxcal.ThreePRS.constraint(self, configuration, actuators, params)
+        if residual[0] > 0.0:
+            return residual
+        return residual
+
+class Raises(jaxcal.ThreePRS):
+    name: ClassVar[str] = "raises"
+    def platform_pose(self, configuration, params):
+        return configuration[:6] / 0 if configuration.shape[0] > 6 else undefined_name
+"""
+
+
+@pytest.mark.parametrize(
+    "cls, message",
+    [
+        ("Branches", "constraint (broken_methods.py, line 10) asks a traced array for its value "
+                     "(TracerBoolConversionError): jaxcal runs a model's methods under jax.jit"),
+        ("Raises", "platform_pose (broken_methods.py, line 17) raised NameError: name 'undefined_name' is not defined"),
+    ],
+)
+def test_an_error_in_a_models_own_code_is_named_as_the_models(tmp_path, capsys, cls, message):
+    path = tmp_path / "broken_methods.py"
+    path.write_text(textwrap.dedent(BROKEN_METHODS))
+    code = main(["fk", "--model", f"{path}:{cls}", "--q", "0.1,0.1,0.1"])
+    _, err = capsys.readouterr()
+    assert code == 2, err
+    assert err.startswith(f"jaxcal fk: error: model '{path}:{cls}': {message}")
+    assert "Traceback" not in err and "bug in jaxcal" not in err and err.count("\n") == 1

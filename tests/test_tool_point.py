@@ -107,7 +107,9 @@ def real(gantry):
 
 
 def test_the_gantry_keeps_the_contract(gantry):
-    check_manipulator(gantry)
+    report = check_manipulator(gantry)
+    # Its sag is in rad per m of travel, no unit jaxcal knows: reported, not refused.
+    assert report.scale_error > 1e-4
     assert jaxcal.tool_point_of(gantry) == (0.0, 0.0, -0.2)
 
 

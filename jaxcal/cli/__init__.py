@@ -9,7 +9,9 @@ status" section says the same):
 - 1: a computation on valid input failed: forward kinematics or an identification did not
   converge, targets cannot be reached (``evaluate``: any target; ``compensate``: every target;
   the count is given and no statistic of a failed target is printed as a number).
-- 2: bad input: arguments, files, paths (every output path is checked before computing).
+- 2: bad input: arguments, files, paths (every output path is checked before computing),
+  and a model of the user's own whose code raises (the message names its method, file and
+  line).
 - 130: interrupted (Ctrl-C): one line on stderr, no partial output file.
 - 141: stdout closed by its reader (``jaxcal ... | head``): the command stops quietly, as
   programs killed by SIGPIPE do (128 + 13).
@@ -29,6 +31,7 @@ import traceback
 import warnings
 
 from .._errors import IdentificationError, JaxcalInputError
+from .._model_errors import describe_model_error, loaded_model_files
 from . import _calibration_commands, _design_commands, _model_commands, _study_commands
 from ._common import ComputationFailed
 
@@ -252,6 +255,18 @@ def _exit_on_sigint(command: str):
     return handler
 
 
+def _user_model_files(args) -> frozenset:
+    """The files of the user's model this command runs (``--model`` of their own), if any."""
+    model = getattr(args, "model", None)
+    if not (isinstance(model, str) and ":" in model):
+        return frozenset()
+    files = set(loaded_model_files())
+    module = sys.modules.get(model.rpartition(":")[0])  # package.module:ClassName
+    if getattr(module, "__file__", None):
+        files.add(os.path.abspath(module.__file__))
+    return frozenset(files)
+
+
 def main(argv=None) -> int:
     """Run ``jaxcal ARGV`` and return its exit status (see the module docstring)."""
     args = build_parser().parse_args(argv)
@@ -281,7 +296,11 @@ def main(argv=None) -> int:
         except (OSError, ValueError, AttributeError):
             pass
         return EXIT_BROKEN_PIPE
-    except Exception:  # noqa: BLE001 - a bug: shown, with the line asking to report it
+    except Exception as error:  # noqa: BLE001 - a bug: shown, with the line asking to report it
+        message = describe_model_error(error, _user_model_files(args))
+        if message is not None:  # the user's model raised: theirs to fix, not a bug of jaxcal's
+            print(f"jaxcal {args.command}: error: model {args.model!r}: {message}", file=sys.stderr)
+            return EXIT_BAD_INPUT
         traceback.print_exc()
         print(f"jaxcal {args.command}: internal error (a bug in jaxcal); please report it with the "
               "command line and the traceback above", file=sys.stderr)
