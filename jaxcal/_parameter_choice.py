@@ -217,7 +217,8 @@ def check_holdout(problem: CalibrationProblem):
 @eqx.filter_jit
 def validation_errors(problem: CalibrationProblem, validation, identified: IdentificationResult):
     """(G,) weighted residual norm on the poses ``validation`` (boolean mask (N,)) of each
-    identification of a batch; inf where it broke down or forward kinematics failed."""
+    identification of a batch; inf where it did not converge (its best iterate is no
+    candidate) or forward kinematics failed."""
     data, measurement = problem.data, problem.measurement
     weights = measurement.weights[None, :] * (data.row_weights * validation)[:, None]
 
@@ -227,7 +228,7 @@ def validation_errors(problem: CalibrationProblem, validation, identified: Ident
         return jnp.where(jnp.all(ok | ~validation) & jnp.isfinite(error), error, jnp.inf)
 
     errors = jax.vmap(one)(identified.params)
-    return jnp.where(identified.diverged, jnp.inf, errors)
+    return jnp.where(identified.converged, errors, jnp.inf)
 
 
 def choose_parameter(

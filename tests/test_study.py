@@ -57,6 +57,10 @@ def test_reproduce_summary_agrees_with_its_tables(reproduction):
     for case in summary["cases"]:
         for method in ("ls", "re", "tsvd"):
             row = rows[(case["model"], case["dof"], method.upper())]
+            if case["after"][method] is None:  # failed: no number in either
+                assert case["status"][method] != "converged" or "targets missed" in row["status"]
+                assert row["max pos after (um)"] == "-" and row["max spin after (urad)"] == "-"
+                continue
             after = case["after"][method]["max_position_error_m"] * 1e6
             assert float(row["max pos after (um)"]) == pytest.approx(after, rel=1e-3)
     # Over the realisations (not one): RE and TSVD cut the median max position error by 90 %

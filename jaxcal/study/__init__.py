@@ -154,7 +154,8 @@ def reproduce(directory: str, settings: StudySettings = StudySettings(), progres
                 "model": c.model, "dof": c.dof, "before": c.before.as_dict(),
                 "identified": c.problem.identified_names,
                 "status": {m: c.status(m) for m in ("ls", "re", "tsvd")},
-                "after": {m: c.results[m].errors.as_dict() for m in ("ls", "re", "tsvd")},
+                # None where the method failed: its errors are no result.
+                "after": {m: c.results[m].errors.as_dict() if c.has_result(m) else None for m in ("ls", "re", "tsvd")},
                 "parameters": {m: c.results[m].parameter for m in ("re", "tsvd")},
                 "rules": {m: {r: outcome._asdict() for r, outcome in c.comparison.grids[m].rules.items()}
                           for m in ("re", "tsvd")},

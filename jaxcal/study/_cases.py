@@ -94,6 +94,12 @@ class StudyCase(eqx.Module):
     def status(self, method: str) -> str:
         return self.results[method].status
 
+    def has_result(self, method: str) -> bool:
+        """The method's identification converged and its model reached every target: its
+        errors are a result (a failed run's best iterate, or a maximum over the targets
+        reached, is not)."""
+        return self.status(method) == "converged" and int(self.results[method].errors.n_failed) == 0
+
 
 def run_case(manipulator, dof: int, settings, progress=None, key=None, spectra: bool = True) -> StudyCase:
     """Simulate, identify (LS, RE and TSVD over their grids) and evaluate one case: the

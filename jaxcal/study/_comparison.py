@@ -40,7 +40,8 @@ class GridComparison(eqx.Module):
 
     **Fields:** `method`; `grid` (G,); `sweep` (the batched
     :class:`jaxcal.IdentificationResult`); `errors` (:class:`jaxcal.OutputErrorStatistics`,
-    (G,) each); `max_position_error` (G,) m, inf where the identification did not converge;
+    (G,) each); `max_position_error` (G,) m, inf where the identification did not converge or
+    its model did not reach every target;
     `optimum` (the grid index of the smallest); `curves` (the SVD rules'
     :class:`jaxcal.RuleCurves`); `validation_error` (G,) of the holdout rule; `rules`
     (``{rule: RuleOutcome}``).
@@ -134,9 +135,11 @@ def compare_methods(
     for (method, grid), size in zip(grids.items(), sizes):
         swept = _pick(batch, slice(offset, offset + size))
         errors = _pick(statistics, slice(1 + offset, 1 + offset + size))
-        # Only a converged identification has an error to show: the parameters of a failed one
-        # (its best iterate) are not a result.
-        position = np.where(np.asarray(swept.converged), np.asarray(errors.max_position_error), np.inf)
+        # Only a converged identification whose model reaches every target has an error to
+        # show: the parameters of a failed one (its best iterate) are not a result, nor is a
+        # maximum over the targets that were reached.
+        has_result = np.asarray(swept.converged) & (np.asarray(errors.n_failed) == 0)
+        position = np.where(has_result, np.asarray(errors.max_position_error), np.inf)
         optimum = int(np.argmin(position))
         curves = jax.device_get(rule_curves(pilot, method, grid, problem.n_rows))
         validation_error = held_errors[offset - 2 : offset - 2 + size]

@@ -12,8 +12,12 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from .._io import write_atomic
+from .._identification import status_names
 from .._methods import RULES
 
+#: A converged run whose weighted residual ends above this multiple of its start is drawn as
+#: over-regularised (on the tracker: TSVD with k of 19-21 against 29-32, 3-4x).
+OVER_REGULARISED = 2.0
 _MARKERS = {"gcv": "o", "lcurve": "s", "discrepancy": "^", "holdout": "D"}
 #: Each method its own colour, marker and line style, so that curves lying on top of each
 #: other stay distinguishable.
@@ -35,21 +39,37 @@ def _save(figure, path):
 def error_against_parameter(cases, method: str, path: str, settings) -> str:
     """Max position error after calibration against mu (RE) or k (TSVD), per DOF, with the
     rules' choices marked (the reference study's Figs. 6, 8, 10 and 11). Returns the caption."""
-    figure, axes = _subplots(len(cases), (5.4 * len(cases), 4.2))
+    figure, axes = _subplots(len(cases), (5.4 * len(cases), 5.6))
     notes = []
     for axis, case in zip(axes[0], cases):
         comparison = case.comparison.grids[method]
         grid, errors = comparison.grid, comparison.max_position_error * 1e6
         finite = np.isfinite(errors)
-        shown = np.where(finite, errors, np.nan)  # gaps where a run failed
+        # A run that converged to more than OVER_REGULARISED times the residual it started from
+        # (a truncation or ridge too strong for the problem): its error is a result, but it
+        # explains the data worse than its start; drawn apart, at its error.
+        sweep = comparison.sweep
+        ratio = np.asarray(sweep.final_residual_norm) / np.asarray(sweep.initial_residual_norm)
+        rose = finite & (ratio > OVER_REGULARISED)
+        shown = np.where(finite & ~rose, errors, np.nan)  # gaps where a run failed
         axis.plot(grid, shown, "-", color="C0", label="after calibration (converged)")
-        level = np.nanmax(shown) if finite.any() else 1.0
-        diverged = np.asarray(comparison.sweep.diverged) & ~finite
-        stalled = ~finite & ~diverged
-        for mask, marker, label in ((diverged, "x", "diverged / kinematics failed"),
-                                    (stalled, "+", "did not converge (max iterations)")):
+        if rose.any():
+            axis.plot(grid[rose], errors[rose], "v", color="C1", ms=6, mfc="none",
+                      label=f"converged, residual > {OVER_REGULARISED:g}x its start (over-regularised)")
+            notes.append(f"{case.dof}-DOF: {int(rose.sum())} grid values converged to more than "
+                         f"{OVER_REGULARISED:g} times the weighted residual they started from, over-regularised "
+                         "(drawn apart, at their error)")
+        level = 2.0 * np.max(errors[finite]) if finite.any() else 1.0  # failures: above every error
+        status = status_names(comparison.sweep.status)
+        missed = np.asarray(comparison.errors.n_failed)
+        for mask, marker, label in (
+            ((status == "diverged") | (status == "kinematics_failed"), "x", "diverged / kinematics failed"),
+            (status == "max_iterations", "+", "did not converge (max iterations)"),
+            ((status == "converged") & ~finite, "1",
+             f"converged, but its model misses targets (up to {int(missed.max())} of {case.targets.shape[0]})"),
+        ):
             if mask.any():
-                axis.plot(grid[mask], np.full(mask.sum(), level), marker, color="C3", ms=7, label=label)
+                axis.plot(grid[mask], np.full(mask.sum(), level), marker, color="C3", ms=8, label=label)
                 notes.append(f"{case.dof}-DOF: {int(mask.sum())} grid values {label} (marked at the top, no error shown)")
         if method == "tsvd":
             rank = int(comparison.curves.numerical_rank)
@@ -59,7 +79,11 @@ def error_against_parameter(cases, method: str, path: str, settings) -> str:
                              "noise; no rule may choose it (shaded)")
         for rule in RULES:
             index = comparison.rules[rule].index
-            axis.plot(grid[index], errors[index], _MARKERS[rule], mfc="none", ms=9, label=rule)
+            if finite[index]:
+                axis.plot(grid[index], errors[index], _MARKERS[rule], mfc="none", ms=9, label=rule)
+            else:  # its choice has no error to show: marked with the failures, at the top
+                axis.plot(grid[index], level, _MARKERS[rule], mfc="none", ms=9, color="C3",
+                          label=f"{rule} (its choice failed)")
         best = comparison.optimum
         axis.plot(grid[best], errors[best], "*", color="k", ms=10, label="grid optimum")
         if method == "re":
@@ -73,7 +97,7 @@ def error_against_parameter(cases, method: str, path: str, settings) -> str:
                        f"{'mu' if method == 're' else 'k'}\n(before: {float(case.before.max_position_error) * 1e6:.0f} um; "
                        f"{case.problem.n_identified} parameters)", fontsize=9)
         axis.grid(True, which="both", alpha=0.3)
-    axes[0][0].legend(fontsize=7)
+        axis.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)  # below: no data hidden
     _save(figure, path)
     what = "ridge parameter mu" if method == "re" else "truncation rank k"
     return (f"Maximum position error over the output range ({cases[0].targets.shape[0]} targets) after "
@@ -133,7 +157,7 @@ def monte_carlo_distributions(evidence, path: str, settings) -> str:
     labels, position, tilt, failed = [], [], [], []
     for dof, samples in sorted(evidence.samples.items(), reverse=True):
         for method in samples.methods:
-            ok = samples.converged(method)
+            ok = samples.has_result(method)
             labels.append(f"{method.upper()}\n{dof}-DOF")
             position.append(np.asarray(samples.errors[method].max_position_error)[ok] * 1e6)
             tilt.append(np.asarray(samples.errors[method].max_tilt_error)[ok] * 1e6)

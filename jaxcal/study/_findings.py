@@ -90,10 +90,70 @@ class Evidence(NamedTuple):
     headline: dict
 
 
+def combined_verdict(*verdicts: str) -> str:
+    """The verdict of a claim that needs every part: holds when all hold, does not hold when
+    any does not, mixed otherwise."""
+    if all(v == "holds" for v in verdicts):
+        return "holds"
+    if any(v == "does not hold" for v in verdicts):
+        return "does not hold"
+    return "mixed"
+
+
+#: How each failed status reads in a claim.
+_FAILURE_WORDS = {"diverged": "diverges", "max_iterations": "does not converge (max iterations)",
+                  "kinematics_failed": "loses its kinematics (forward kinematics fails)"}
+
+
+def failure_mode_finding(model: str, statuses, failed: int) -> "Finding | None":
+    """How LS fails: the most frequent failed status among the ``failed`` runs (``statuses``:
+    the status names of the runs that did not converge), judged as a share of them against
+    one half. None when nothing failed by a status (every failure converged, to a poor cut)."""
+    statuses = np.asarray(statuses)
+    if statuses.size == 0:
+        return None
+    names, counts = np.unique(statuses, return_counts=True)
+    mode = str(names[int(np.argmax(counts))])
+    k = int(np.max(counts))
+    return Finding(
+        f"{model}: with 5-DOF measurement, LS {_FAILURE_WORDS.get(mode, mode.replace('_', ' '))}",
+        verdict(k, failed), k, failed,
+        "the status of the failed LS runs (a failure is a run that did not converge or cut position or tilt by "
+        "< 90 %); the claim names the most frequent",
+        f"of {failed} failed runs: " + ", ".join(f"{c} {n.replace('_', ' ')}" for n, c in zip(names, counts))
+        + (f"; {failed - statuses.size} converged, but cut position or tilt by < 90 % or missed a target"
+           if failed > statuses.size else ""),
+    )
+
+
+def smallest_error_finding(wins: dict) -> "Finding":
+    """"TSVD gives the smallest output error in many cases", from the count of cases each
+    method won (``wins``: ``{"ls": n, "re": n, "tsvd": n}``): it holds when TSVD's share of the
+    wins lies above a third (its share among three) *and* TSVD wins more often than the most
+    frequent other winner (its share of the two against one half); each part's verdict as in
+    :func:`verdict`, the claim's by :func:`combined_verdict`."""
+    total = sum(wins.values())
+    rival = max(("ls", "re"), key=lambda m: wins[m])
+    share = verdict(wins["tsvd"], total, threshold=1 / 3)
+    most = verdict(wins["tsvd"], wins["tsvd"] + wins[rival])
+    return Finding(
+        "TSVD gives the smallest output error in many cases",
+        combined_verdict(share, most), wins["tsvd"], total,
+        "which of LS, RE and TSVD (by GCV) has the smallest max position error, in every case and realisation "
+        "(failed runs cannot win); holds when TSVD wins more than a third (its share among three) and more often "
+        "than the next most frequent winner",
+        f"TSVD smallest in {_interval_text(wins['tsvd'], total)} (more than a third: {share}); against "
+        f"{rival.upper()}, the next most frequent winner ({wins[rival]}): TSVD in "
+        f"{_interval_text(wins['tsvd'], wins['tsvd'] + wins[rival])} of the two's wins (more often: {most}); "
+        f"RE {wins['re']}, LS {wins['ls']}",
+    )
+
+
 def _works(samples, method, dof):
-    """Per trial: converged, position cut >= WORKS (and, under 5-DOF, tilt cut >= WORKS)."""
+    """Per trial: converged with every target reached, position cut >= WORKS (and, under
+    5-DOF, tilt cut >= WORKS)."""
     before, after = samples.before, samples.errors[method]
-    ok = samples.converged(method) & (_cut(before.max_position_error, after.max_position_error) >= WORKS)
+    ok = samples.has_result(method) & (_cut(before.max_position_error, after.max_position_error) >= WORKS)
     if dof == 5:
         ok &= _cut(before.max_tilt_error, after.max_tilt_error) >= WORKS
     return ok & samples.simulation_ok
@@ -138,7 +198,7 @@ def judge(evidence: list) -> list:
         if 6 in samples:
             s6 = samples[6]
             ok = _works(s6, "ls", 6)
-            errors = np.asarray(s6.errors["ls"].max_position_error)[s6.converged("ls")]
+            errors = np.asarray(s6.errors["ls"].max_position_error)[s6.has_result("ls")]
             far = _far_parameters(model_evidence.headline[6], "ls") if 6 in model_evidence.headline else ""
             findings.append(Finding(
                 f"{model}: LS works with 6-DOF measurement", verdict(int(ok.sum()), ok.size), int(ok.sum()), ok.size,
@@ -151,9 +211,9 @@ def judge(evidence: list) -> list:
         if 5 in samples:
             s5 = samples[5]
             failed = ~_works(s5, "ls", 5)
-            spin = np.asarray(s5.errors["ls"].max_spin_error)[s5.converged("ls")]
+            spin = np.asarray(s5.errors["ls"].max_spin_error)[s5.has_result("ls")]
             findings.append(Finding(
-                f"{model}: LS fails (diverges) with 5-DOF measurement", verdict(int(failed.sum()), failed.size),
+                f"{model}: LS fails with 5-DOF measurement", verdict(int(failed.sum()), failed.size),
                 int(failed.sum()), failed.size,
                 "convergence, and position and tilt (the tool axis) over the output range; spin is not "
                 "measured under 5-DOF and not judged",
@@ -163,6 +223,10 @@ def judge(evidence: list) -> list:
                 f"spin error of the converged runs {np.median(spin) * 1e6:.3g} urad median" if spin.size else
                 f"LS failed in {_interval_text(int(failed.sum()), failed.size)}; status: {_status_counts(s5, 'ls')}",
             ))
+            status = np.asarray(s5.status["ls"])
+            how = failure_mode_finding(model, status[failed & (status != "converged")], int(failed.sum()))
+            if how is not None:
+                findings.append(how)
         both = [d for d in (6, 5) if d in samples]
         if both:
             ok = np.logical_and.reduce([_works(samples[d], m, d) for d in both for m in ("re", "tsvd")])
@@ -176,26 +240,17 @@ def judge(evidence: list) -> list:
                 int(ok.sum()), ok.size,
                 "each with its parameter chosen by GCV: convergence, position cut >= 90 % (and tilt under 5-DOF)",
                 f"all four worked in {_interval_text(int(ok.sum()), ok.size)}; per method: {details}",
-                _far_parameters(model_evidence.headline[6], "tsvd") if 6 in model_evidence.headline else "",
+                "; ".join(filter(None, (_far_parameters(model_evidence.headline[6], m) for m in ("re", "tsvd"))))
+                if 6 in model_evidence.headline else "",
             ))
     wins = {"ls": 0, "re": 0, "tsvd": 0}
-    total = 0
     for model_evidence in evidence:
         for s in model_evidence.samples.values():
-            errors = np.stack([np.where(s.converged(m), np.asarray(s.errors[m].max_position_error), np.inf)
+            errors = np.stack([np.where(s.has_result(m), np.asarray(s.errors[m].max_position_error), np.inf)
                                for m in ("ls", "re", "tsvd")])
             for column in errors.T[np.isfinite(errors.T).any(axis=1)]:
                 wins[("ls", "re", "tsvd")[int(np.argmin(column))]] += 1
-                total += 1
-    plurality = wins["tsvd"] >= max(wins["ls"], wins["re"])
-    share = verdict(wins["tsvd"], total, threshold=1 / 3)
-    findings.append(Finding(
-        "TSVD gives the smallest output error in many cases",
-        share if (plurality or share != "holds") else "mixed", wins["tsvd"], total,
-        "which of LS, RE and TSVD (by GCV) has the smallest max position error, in every case and realisation "
-        "(failed runs cannot win); holds when TSVD wins more than a third (its share among three) and most often",
-        f"TSVD smallest in {_interval_text(wins['tsvd'], total)}, RE in {wins['re']}, LS in {wins['ls']}",
-    ))
+    findings.append(smallest_error_finding(wins))
     tsvd_fraction, re_fraction, gcv_good, ranges_total, widths = [], [], 0, 0, []
     for model_evidence in evidence:
         for dof, grids in model_evidence.ranges.items():

@@ -116,6 +116,11 @@ class MonteCarloSamples(eqx.Module):
     def converged(self, method: str) -> np.ndarray:
         return self.status[method] == "converged"
 
+    def has_result(self, method: str) -> np.ndarray:
+        """(T,) bool: the identification converged and its model reached every target, so
+        that its errors are a result (statistics over the targets reached would not be)."""
+        return self.converged(method) & (np.asarray(self.errors[method].n_failed) == 0)
+
 
 def monte_carlo(manipulator, dof: int, settings, keys, targets, methods=tuple(METHODS)) -> MonteCarloSamples:
     """Output errors over the realisations ``keys`` (T, 2) of errors and noise (see
@@ -164,7 +169,8 @@ def monte_carlo(manipulator, dof: int, settings, keys, targets, methods=tuple(ME
 
 
 class MethodSummary(NamedTuple):
-    """Distributions over the trials that converged: the maximum position error (m) and the
+    """Distributions over the trials that converged with every target reached: the maximum
+    position error (m) and the
     maximum tilt error (rad), median and 90th percentile; None where no trial converged (a
     count, not a statistic). ``name``: the method, or ``"before"`` for the nominal model;
     ``failed_trials``: the trials whose errors are no result."""
@@ -190,7 +196,7 @@ def summarise(samples: MonteCarloSamples) -> tuple:
     summary = []
     everything = np.ones(samples.simulation_ok.shape, bool)
     for name, errors, ok in [("before", samples.before, everything)] + [
-        (m, samples.errors[m], samples.converged(m)) for m in samples.methods
+        (m, samples.errors[m], samples.has_result(m)) for m in samples.methods
     ]:
         position = np.asarray(errors.max_position_error)
         tilt = np.asarray(errors.max_tilt_error)

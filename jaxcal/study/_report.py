@@ -81,13 +81,17 @@ def output_error_rows(cases):
             result = case.results[method]
             errors = result.errors
             grid = case.comparison.grids.get(method)
+            missed = int(errors.n_failed)
+            status = result.status + (f" ({missed} of {int(errors.n_targets)} targets missed)" if missed else "")
+            usable = case.has_result(method)
+            after = lambda value: _g(float(value) * 1e6) if usable else "-"  # noqa: E731
             rows.append([
-                case.model, case.dof, method.upper(), result.status,
+                case.model, case.dof, method.upper(), status,
                 _g(result.parameter), "-" if method == "ls" else "gcv",
-                _g(float(before.max_position_error) * 1e6), _g(float(errors.max_position_error) * 1e6),
-                _g(float(before.mean_position_error) * 1e6), _g(float(errors.mean_position_error) * 1e6),
-                _g(float(before.max_tilt_error) * 1e6), _g(float(errors.max_tilt_error) * 1e6),
-                _g(float(before.max_spin_error) * 1e6), _g(float(errors.max_spin_error) * 1e6),
+                _g(float(before.max_position_error) * 1e6), after(errors.max_position_error),
+                _g(float(before.mean_position_error) * 1e6), after(errors.mean_position_error),
+                _g(float(before.max_tilt_error) * 1e6), after(errors.max_tilt_error),
+                _g(float(before.max_spin_error) * 1e6), after(errors.max_spin_error),
                 "-" if grid is None else _g(grid.optimum_value),
                 "-" if grid is None else _g(grid.optimum_error * 1e6),
             ])
@@ -109,9 +113,10 @@ def rule_rows(cases):
             grid = case.comparison.grids[method]
             for rule in RULES:
                 choice = grid.rules[rule]
-                failed = not np.isfinite(choice.error)  # the chosen value's identification did not converge
+                # The chosen value's identification did not converge, or its model missed targets.
+                failed = not np.isfinite(choice.error)
                 rows.append([case.model, case.dof, method.upper(), rule, _g(choice.value),
-                             "did not converge" if failed else _g(choice.error * 1e6),
+                             "failed" if failed else _g(choice.error * 1e6),
                              _g(grid.optimum_value), _g(grid.optimum_error * 1e6),
                              "-" if failed else _g(choice.ratio, 3)])
     return rows
