@@ -97,15 +97,17 @@ def _listed(items, at_most: int = 6) -> str:
 def unseen_directions(problem: CalibrationProblem) -> list:
     """The identified parameters the problem's data cannot tell apart from others at its
     start, each with the combination that has its effect: ``["name (= c name ...)", ...]``;
-    empty when the first linearisation has full rank."""
-    jacobian = np.asarray(problem.initial.jacobian)
+    empty when the first linearisation has full rank. Parameters the problem holds (its
+    ``column_mask`` 0: the second stage's unresolved ones) are not counted."""
+    active = np.asarray(problem.column_mask) > 0
+    jacobian = np.asarray(problem.initial.jacobian)[:, active]
     rank = int(problem.numerical_rank())
     finite = np.all(np.isfinite(jacobian)) and np.all(np.isfinite(np.asarray(problem.initial.residual)))
     if not finite or rank == 0:  # no rank to speak of (overflow): the identification's status says it
         return []
-    if rank >= problem.n_identified:
+    if rank >= int(active.sum()):
         return []
-    report = identifiability(jacobian, problem.identified_names)
+    report = identifiability(jacobian, [n for n, a in zip(problem.identified_names, active) if a])
     return [_combination(item) for item in report.unidentifiable]
 
 
@@ -121,10 +123,11 @@ def calibration_warnings(problem, method, choice, first_stage, first_stage_param
             "re": "ridge holds them near their reference values: their errors stay (see the bias)",
             "tsvd": "TSVD holds them at their reference values: their errors stay (see the bias)",
         }[method]
+        active = int(np.sum(np.asarray(problem.column_mask) > 0))
         warnings.append(
-            f"the {problem.n_identified} identified parameters have rank {rank} at the start under "
+            f"the {active} identified parameters have rank {rank} at the start under "
             f"{measurement.dof}-DOF measurement ({', '.join(measurement.component_names)}): "
-            f"{problem.n_identified - rank} direction(s) cannot be seen, {_listed(unseen)}; {fate}"
+            f"{active - rank} direction(s) cannot be seen, {_listed(unseen)}; {fate}"
         )
     if choice is not None and choice.gap_ratio is not None and choice.gap_ratio < CLEAR_GAP:
         s = np.asarray(choice.pilot.final.singular_values)

@@ -51,6 +51,7 @@ from ._errors import JaxcalInputError
 from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS, nominal_parameters_of, tool_point_of
 from ._measurement import Measurement
 from ._parameters import parameters_as_dict, parameters_from_dict, parameter_names, parameter_units
+from ._stages import held_names
 
 MEASUREMENT_FORMAT = """Measurement CSV (one pose per row):
 
@@ -884,6 +885,8 @@ def result_payload(problem, calibration, uncertainty, lines=None, **sources) -> 
     if first is not None:
         diagnostics["first_stage"] = {
             "identified": calibration.first_stage_parameters,
+            # The second stage's parameters the data does not resolve, held at this stage's values.
+            "held_by_second_stage": held_names(problem),
             "status": str(status_names(first.status)),
             "converged": bool(first.converged),
             "iterations": int(first.iterations),

@@ -101,7 +101,11 @@ def _filtered_step(jacobian, residual, deviation, filter_factors_of) -> LinearSt
 
 
 def _normal_equations(jacobian, residual):
-    return jnp.linalg.solve(jacobian.T @ jacobian, jacobian.T @ residual)
+    gram = jacobian.T @ jacobian
+    # An exactly zero column (a parameter masked out of the problem) gets a zero step, not a
+    # singular system.
+    held = jnp.diag(gram) == 0
+    return jnp.linalg.solve(gram + jnp.diag(held.astype(gram.dtype)), jacobian.T @ residual)
 
 
 class AbstractSolver(eqx.Module):

@@ -18,6 +18,14 @@ So, where a problem has a ``second_stage`` set (:func:`jaxcal.resolve_second_sta
    generic base set that keeps the first), the same reference (what regularisation pulls
    towards) and data, and the requested method runs on it.
 
+The second stage keeps the first stage's parameters and, of the generic set's further ones,
+only those the data resolves (:func:`resolved_mask`): a parameter whose standard error there
+(least squares, the stated noise, the poses measured) exceeds :data:`RESOLVABLE` times the
+datum unit of its kind (0.1 mm, 1 mrad: the tolerances a machine is built to, and the errors
+jaxcal simulates) is held at the first stage's value (its column masked). On the tracker at 50
+poses all six further directions are held (standard errors of 2-21 mrad at 6-DOF); a finer
+instrument, or many more poses, keeps them.
+
 The first stage is posed in the second stage's coordinates, the parameters it leaves out
 masked (``column_mask``: their Jacobian columns zero, so TSVD keeps them at their reference
 values): the same identification, equal in exact arithmetic to the one on the smaller set. The
@@ -36,12 +44,18 @@ from typing import NamedTuple
 import equinox as eqx
 import numpy as np
 
-from ._arrays import device_array
+from ._arrays import array_namespace, device_array
 from ._batch import identify_batch
+from ._identifiability import RANK_RTOL
 from ._identification import IdentificationResult, identify
-from ._parameters import AbstractParameters
-from ._problem import CalibrationProblem
+from ._manipulator import nominal_parameters_of
+from ._parameters import AbstractParameters, parameter_units
+from ._problem import DATUM_ANGLE_UNIT, DATUM_LENGTH_UNIT, CalibrationProblem
 from ._solvers import TruncatedSVD
+
+#: A further parameter of the second stage is identified where its standard error at the first
+#: stage's result is at most this many datum units (0.1 mm, 1 mrad); see the module docstring.
+RESOLVABLE = 1.0
 
 
 class Staged(NamedTuple):
@@ -73,6 +87,42 @@ def first_stage_mask(problem: CalibrationProblem) -> np.ndarray:
     return np.asarray([1.0 if i in first else 0.0 for i in problem.second_stage])
 
 
+def standard_errors_at_start(problem: CalibrationProblem):
+    """(..., n) standard error of each identified parameter (m or rad) of a least-squares
+    fit of ``problem``'s linearisation at its start, with the stated noise (its rows are
+    weighted by ``1 / std``), over the directions the data sees (singular values above
+    ``RANK_RTOL`` times the largest; a direction it cannot see at all, as 5-DOF's spin, is the
+    rank warnings' to report, not a standard error's). Large where the data hardly sees a
+    parameter. On the host (NumPy) for concrete problems, a batch of them included: no
+    compiled program."""
+    xp = array_namespace(problem.initial.jacobian)
+    jacobian = xp.asarray(problem.initial.jacobian)
+    _, s, vt = xp.linalg.svd(jacobian, full_matrices=False)
+    seen = s > RANK_RTOL * s[..., :1]
+    inverse = xp.where(seen, 1.0 / xp.where(seen, s, 1.0), 0.0)
+    variance = xp.sum((vt * inverse[..., :, None]) ** 2, axis=-2)
+    return xp.sqrt(variance) / xp.asarray(problem.column_scale)
+
+
+def resolved_mask(problem: CalibrationProblem, first_mask):
+    """(..., n) the second stage's ``column_mask``: 1 for the first stage's parameters
+    (``first_mask``, (n,)) and for each further one whose :func:`standard_errors_at_start` in
+    ``problem`` (the second stage built at the first stage's result) is at most
+    :data:`RESOLVABLE` datum units; 0 (held) for the others."""
+    xp = array_namespace(problem.initial.jacobian)
+    units = np.asarray(parameter_units(nominal_parameters_of(problem.manipulator)))[list(problem.identified)]
+    unit = np.where(units == "m", DATUM_LENGTH_UNIT, DATUM_ANGLE_UNIT)
+    resolved = standard_errors_at_start(problem) <= RESOLVABLE * unit
+    return xp.where(xp.asarray(first_mask) > 0, 1.0, xp.where(resolved, 1.0, 0.0))
+
+
+def held_names(problem: CalibrationProblem) -> list:
+    """Names of the parameters ``problem`` holds at their start (``column_mask`` 0): in a
+    second stage, those the data does not resolve (:func:`resolved_mask`)."""
+    mask = np.asarray(problem.column_mask)
+    return [name for name, m in zip(problem.identified_names, mask) if m == 0]
+
+
 def first_stage_solver(problem: CalibrationProblem) -> TruncatedSVD:
     """TSVD at the problem's numerical rank at its start (a batch of them for a batch)."""
     return TruncatedSVD(problem.numerical_rank())
@@ -84,9 +134,11 @@ def second_stage(problem: CalibrationProblem, **options) -> Staged:
     as it is."""
     if not problem.second_stage:
         return Staged(problem, None)
-    posed = refined_problem(problem, problem.parameters(problem.start), first_stage_mask(problem))
+    first_mask = first_stage_mask(problem)
+    posed = refined_problem(problem, problem.parameters(problem.start), first_mask)
     first = identify(posed, first_stage_solver(posed), **options)
-    return Staged(refined_problem(problem, first.params), first)
+    mask = resolved_mask(refined_problem(problem, first.params), first_mask)
+    return Staged(refined_problem(problem, first.params, mask), first)
 
 
 @eqx.filter_jit
@@ -104,7 +156,14 @@ def second_stage_batch(problems: CalibrationProblem, **options) -> Staged:
     and the second built by one compiled program, the first stage run by the batch's."""
     if not problems.second_stage:
         return Staged(problems, None)
-    mask = device_array(first_stage_mask(problems))
-    posed = _refined_batch(problems, _start_parameters(problems), mask)
+    first_mask = first_stage_mask(problems)
+    posed = _refined_batch(problems, _start_parameters(problems), device_array(first_mask))
     first: IdentificationResult = identify_batch(posed, first_stage_solver(posed), **options)
-    return Staged(_refined_batch(problems, first.params, device_array(np.ones(mask.shape))), first)
+    everything = _refined_batch(problems, first.params, device_array(np.ones(first_mask.shape)))
+    masks = device_array(resolved_mask(everything, first_mask))
+    return Staged(_refined_masked_batch(problems, first.params, masks), first)
+
+
+@eqx.filter_jit
+def _refined_masked_batch(problems, params, masks):
+    return eqx.filter_vmap(refined_problem)(problems, params, masks)

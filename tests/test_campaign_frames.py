@@ -97,7 +97,8 @@ def test_exact_data_give_the_frames_and_the_geometry_in_the_datum_frame(name, do
     error_key, data_key = jax.random.split(jax.random.PRNGKey(seed))
     geometry = jaxcal.datum_true_parameters(frames, jaxcal.perturb_parameters(robot.nominal_parameters(), error_key))
     true = frames.framed(geometry, INSTRUMENT_POSE, jnp.asarray(robot.measurement_point) + TARGET_OFFSET)
-    measurement = jaxcal.Measurement(dof=dof)
+    # Exact data, stated as exact: the tracker's second stage then keeps its further directions.
+    measurement = jaxcal.Measurement(dof=dof, position_std=1e-9, orientation_std=1e-9)
     data, ok = jaxcal.simulate_measurements(frames, true, measurement, data_key, 60, noise=False)
     assert bool(ok)
     reference = jaxcal.initial_alignment(frames, data, measurement)

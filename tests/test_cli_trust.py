@@ -21,8 +21,31 @@ def tracker_five_dof(tmp_path_factory):
     return directory, meas, truth
 
 
-def test_least_squares_on_a_five_dof_tracker_file_prints_the_warning(capsys, tracker_five_dof):
+@pytest.fixture(scope="module")
+def fine_tracker_five_dof(tmp_path_factory):
+    # A fine instrument (1 nm, 1 nrad): the second stage keeps all 35, one direction of which
+    # (the spin) 5-DOF cannot see.
+    directory = tmp_path_factory.mktemp("tracker5fine")
+    meas, truth = directory / "meas.csv", directory / "truth.json"
+    assert main(["simulate", "--model", "ru-pus-prs", "--dof", "5", "--poses", "40", "--seed", "4",
+                 "--position-std", "1e-9", "--orientation-std", "1e-9",
+                 "--out", str(meas), "--truth", str(truth)]) == 0
+    return directory, meas, truth
+
+
+def test_a_five_dof_tracker_file_at_the_usual_noise_holds_what_it_cannot_resolve(capsys, tracker_five_dof):
     directory, meas, _ = tracker_five_dof
+    result = directory / "held.json"
+    code, out, err = run(capsys, "calibrate", meas, "--model", "ru-pus-prs", "--method", "ls", "--out", result)
+    payload = json.loads(result.read_text())
+    held = payload["diagnostics"]["first_stage"]["held_by_second_stage"]
+    assert len(held) == 6 and all(("axis" in name or "tilt" in name) for name in held)
+    assert "29 then 29 of 35 parameters" in out and "6 the data resolves to no better than 0.1 mm / 1 mrad" in out
+    assert not [line for line in err.splitlines() if "cannot be seen" in line]  # the 29 it identifies: all seen
+
+
+def test_least_squares_on_a_five_dof_tracker_file_prints_the_warning(capsys, fine_tracker_five_dof):
+    directory, meas, _ = fine_tracker_five_dof
     result = directory / "ls.json"
     code, out, err = run(capsys, "calibrate", meas, "--model", "ru-pus-prs", "--method", "ls", "--out", result)
     warnings = [line for line in err.splitlines() if line.startswith("warning:")]
@@ -36,8 +59,8 @@ def test_least_squares_on_a_five_dof_tracker_file_prints_the_warning(capsys, tra
     assert "two stages" in out or code == 1
 
 
-def test_tsvd_result_gives_bias_beside_standard_errors_and_the_gap(capsys, tracker_five_dof):
-    directory, meas, truth = tracker_five_dof
+def test_tsvd_result_gives_bias_beside_standard_errors_and_the_gap(capsys, fine_tracker_five_dof):
+    directory, meas, truth = fine_tracker_five_dof
     result = directory / "tsvd.json"
     code, out, err = run(capsys, "calibrate", meas, "--model", "ru-pus-prs", "--out", result)
     assert code == 0, err

@@ -19,12 +19,17 @@ import jaxcal
 
 N_POSES = 40
 SEEDS = range(5)
+EXACT_STD = 1e-9  # m and rad
 
 
 def _exact_case(name, dof, seed):
     manipulator = jaxcal.get_model(name)
     true = jaxcal.perturb_parameters(manipulator.nominal_parameters(), jax.random.PRNGKey(seed))
-    measurement = jaxcal.Measurement(dof=dof, tool_point=manipulator.measurement_point)
+    # Exact data, its noise stated as what it is (next to none), so that a second stage keeps
+    # every direction it can see (jaxcal/_stages.py: it holds what the stated noise hides).
+    measurement = jaxcal.Measurement(
+        dof=dof, tool_point=manipulator.measurement_point, position_std=EXACT_STD, orientation_std=EXACT_STD
+    )
     data, ok = jaxcal.simulate_measurements(
         manipulator, true, measurement, jax.random.PRNGKey(seed + 1000), N_POSES, noise=False
     )
@@ -105,16 +110,19 @@ def test_a_column_mask_of_the_wrong_size_or_values_is_refused():
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_five_dof_least_squares_on_the_tracker_warns_of_what_it_cannot_see(seed):
+    # A fine instrument (1 nm, 1 nrad), so that the second stage keeps its further directions,
+    # one of which 5-DOF cannot see.
     manipulator = jaxcal.get_model("ru-pus-prs")
     true = jaxcal.perturb_parameters(manipulator.nominal_parameters(), jax.random.PRNGKey(seed))
-    measurement = jaxcal.Measurement(dof=5, tool_point=manipulator.measurement_point)
+    fine = dict(tool_point=manipulator.measurement_point, position_std=EXACT_STD, orientation_std=EXACT_STD)
+    measurement = jaxcal.Measurement(dof=5, **fine)
     data, _ = jaxcal.simulate_measurements(manipulator, true, measurement, jax.random.PRNGKey(seed + 50), N_POSES)
     result = jaxcal.calibrate(jaxcal.CalibrationProblem(manipulator, measurement, data), method="ls")
     rank_warnings = [w for w in result.warnings if "cannot be seen" in w]
     assert len(rank_warnings) == 1
     assert "5-DOF" in rank_warnings[0] and "least squares leaves them free" in rank_warnings[0]
     # The same file under 6-DOF: full rank, nothing to warn about.
-    six = jaxcal.Measurement(dof=6, tool_point=manipulator.measurement_point)
+    six = jaxcal.Measurement(dof=6, **fine)
     data6, _ = jaxcal.simulate_measurements(manipulator, true, six, jax.random.PRNGKey(seed + 50), N_POSES)
     result6 = jaxcal.calibrate(jaxcal.CalibrationProblem(manipulator, six, data6), method="ls")
     assert not [w for w in result6.warnings if "cannot be seen" in w]
@@ -128,3 +136,25 @@ def test_unseen_directions_name_the_combination_that_has_their_effect():
     assert all("(" in item and ")" in item for item in unseen)
     assert jaxcal.unseen_directions(_exact_case("3prs", 6, 0)[0]) == []
     np.testing.assert_equal(len(unseen), len(set(unseen)))
+
+
+@pytest.mark.parametrize("dof", [6, 5])
+def test_the_second_stage_keeps_only_what_the_stated_noise_and_poses_resolve(dof):
+    # The tracker's six further directions, over five realisations of 40 noisy poses: at the
+    # default noise (5 um, 20 urad) their standard errors are mrad, so every one is held at
+    # the first stage's value in every realisation; with a 1000 times finer instrument every one
+    # is kept. The first stage's parameters are always kept.
+    manipulator = jaxcal.get_model("ru-pus-prs")
+    for scale, kept in ((1.0, False), (1e-3, True)):
+        measurement = jaxcal.Measurement(dof=dof, tool_point=manipulator.measurement_point,
+                                         position_std=5e-6 * scale, orientation_std=2e-5 * scale)
+        for seed in range(5):
+            true = jaxcal.perturb_parameters(manipulator.nominal_parameters(), jax.random.PRNGKey(seed))
+            data, ok = jaxcal.simulate_measurements(manipulator, true, measurement, jax.random.PRNGKey(seed + 7), N_POSES)
+            assert bool(ok)
+            problem = jaxcal.CalibrationProblem(manipulator, measurement, data)
+            staged = jaxcal.second_stage(problem)
+            mask = np.asarray(staged.problem.column_mask)
+            first = np.isin(staged.problem.identified, problem.identified)
+            assert np.all(mask[first] == 1)
+            assert np.all(mask[~first] == (1.0 if kept else 0.0)), (scale, seed, mask)

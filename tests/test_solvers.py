@@ -129,3 +129,16 @@ def test_the_step_matches_numpy_svd_for_rank_deficient_square_and_wide_matrices(
     f = np.r_[np.ones(k), np.zeros(s.size - k)]
     expected = vt.T @ (f / s * beta - (1.0 - f) * deviation)
     np.testing.assert_allclose(step.step, expected, rtol=1e-10, atol=1e-12)
+
+
+def test_least_squares_holds_a_masked_column_and_solves_the_rest():
+    # A parameter masked out of a problem (a second stage's unresolved one) has an exactly zero
+    # column: least squares gives it a zero step and the others the reduced problem's solution.
+    rng = np.random.default_rng(3)
+    jacobian, residual = rng.standard_normal((12, 4)), rng.standard_normal(12)
+    masked = jacobian.copy()
+    masked[:, 2] = 0.0
+    step = np.asarray(jaxcal.LeastSquares().solve(jnp.asarray(masked), jnp.asarray(residual)).step)
+    reduced = np.linalg.lstsq(np.delete(jacobian, 2, axis=1), residual, rcond=None)[0]
+    assert step[2] == 0.0
+    np.testing.assert_allclose(np.delete(step, 2), reduced, rtol=1e-12, atol=1e-14)

@@ -6,6 +6,7 @@ import sys
 from .._errors import JaxcalInputError
 from .._manipulator import nominal_parameters_of, tool_point_of
 from .._simulation import keys_from_seed
+from .._stages import held_names
 from ._common import ComputationFailed, emit, error_line, model, task_error_line
 
 
@@ -207,9 +208,13 @@ def calibrate(args) -> None:
     diagnostics = payload["diagnostics"]
     stages = ""
     if result.first_stage is not None:
-        stages = (f"; {len(problem.identified)} then {result.problem.n_identified} parameters (two stages: the first "
-                  f"from {float(result.first_stage.initial_residual_norm):.4g} to "
-                  f"{float(result.first_stage.final_residual_norm):.4g})")
+        held = held_names(result.problem)
+        kept = result.problem.n_identified - len(held)
+        stages = (f"; {len(problem.identified)} then {kept} of {result.problem.n_identified} parameters (two stages: "
+                  f"the first from {float(result.first_stage.initial_residual_norm):.4g} to "
+                  f"{float(result.first_stage.final_residual_norm):.4g}"
+                  + (f"; {len(held)} the data resolves to no better than 0.1 mm / 1 mrad held at the first stage's "
+                     "values" if held else "") + ")")
     summary = (
         f"{args.method} on {file.data.n_poses} poses ({file.dof}-DOF): {diagnostics['status']} after "
         f"{diagnostics['iterations']} iterations; weighted residual {diagnostics['residual_norm_before']:.4g} -> "

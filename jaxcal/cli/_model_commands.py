@@ -100,6 +100,8 @@ def _calibrated_set(manipulator, measurement, payload, rank: int) -> str:
         "identified": [names[i] for i in first],
         "second_stage": [names[i] for i in second],
         "second_stage_adds": [names[i] for i in second if i not in set(first)],
+        "second_stage_keeps": "each added parameter whose standard error at the first stage's result is at most "
+                              "0.1 mm or 1 mrad; the others held",
     }
     line = (f"  calibrate identifies the 6-DOF base set of the complete model at the nominal geometry: "
             f"{len(first)} parameters")
@@ -109,8 +111,10 @@ def _calibrated_set(manipulator, measurement, payload, rank: int) -> str:
     if second:
         added = payload["calibrate"]["second_stage_adds"]
         line += (f"; then, from that first stage's result, the generic base set ({len(second)}: the nominal geometry "
-                 f"hides {len(added)} that a real machine shows: {', '.join(added)}); --second-stage off keeps the "
-                 f"{len(first)}")
+                 f"hides {len(added)} that a real machine shows: {', '.join(added)}), each of those {len(added)} kept "
+                 "only where the data resolves it to 0.1 mm / 1 mrad (its standard error there, from the stated noise "
+                 "and the poses measured) and held at the first stage's value otherwise; --second-stage off keeps "
+                 f"the {len(first)}")
     return line
 
 

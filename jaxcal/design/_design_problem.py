@@ -25,7 +25,11 @@ The identified set is, by default, the base set of the measurement used
 6-DOF): the largest set whose Jacobian has full rank, so that every index is defined. (The
 complete model's 6-DOF base set that calibration identifies by default has, under 5-DOF
 measurement, one structurally zero singular value; truncated SVD discards that direction,
-which affects only the unmeasured spin about the tool axis.)
+which affects only the unmeasured spin about the tool axis.) It is the set calibration
+identifies where a model has no second stage, and where it has one whose further parameters
+the data does not resolve: the tracker's at the study's noise and pose counts, which
+calibration holds (:func:`jaxcal.second_stage`), so that the design indices and calibration
+use the same 29 parameters there.
 
 The targets (the output range's grid, ``points_per_axis`` per task axis) are where the
 predicted error after calibration is evaluated: the derivatives there of the tool point's
