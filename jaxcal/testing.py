@@ -491,6 +491,29 @@ def check_manipulator(
         raise ManipulatorContractError(f"model {_Checker(manipulator).label}: {message}") from error
 
 
+def check_manipulator_shapes(manipulator: AbstractManipulator) -> None:
+    """The quick part of :func:`check_manipulator` (checks 1 to 3 of the module docstring:
+    class constants, parameters, shapes of every method's result), in well under a second;
+    raises :class:`ManipulatorContractError` naming what is wrong. The command line runs it on
+    a model of the user's when a command fails inside jaxcal, to tell a broken model from a
+    bug of jaxcal's."""
+    c = _Checker(manipulator)
+    c.require(
+        isinstance(manipulator, AbstractManipulator),
+        f"{type(manipulator).__name__} is not a jaxcal.AbstractManipulator",
+    )
+    try:
+        _check_constants(manipulator, c)
+        _check_shapes(manipulator, _check_parameters(manipulator, c), c)
+    except ManipulatorContractError:
+        raise
+    except Exception as error:
+        message = describe_model_error(error, model_source_files(manipulator))
+        if message is None:
+            raise
+        raise ManipulatorContractError(f"model {c.label}: {message}") from error
+
+
 def _check_manipulator(manipulator, n_poses, seed, rtol, points_per_axis, fd_poses, condition_bound):
     c = _Checker(manipulator)
     c.require(
@@ -727,4 +750,10 @@ def _check_units(m, params, q, configurations, c: _Checker):
     return worst
 
 
-__all__ = ["ContractReport", "ManipulatorContractError", "ROUND_TRIP_TOLERANCE", "check_manipulator"]
+__all__ = [
+    "ContractReport",
+    "ManipulatorContractError",
+    "ROUND_TRIP_TOLERANCE",
+    "check_manipulator",
+    "check_manipulator_shapes",
+]

@@ -154,6 +154,11 @@ class Raises(jaxcal.ThreePRS):
     name: ClassVar[str] = "raises"
     def platform_pose(self, configuration, params):
         return configuration[:6] / 0 if configuration.shape[0] > 6 else undefined_name
+
+class WrongShape(jaxcal.ThreePRS):
+    name: ClassVar[str] = "wrong-shape"
+    def constraint(self, configuration, actuators, params):
+        return jaxcal.ThreePRS.constraint(self, configuration, actuators, params)[:4]
 """
 
 
@@ -163,6 +168,8 @@ class Raises(jaxcal.ThreePRS):
         ("Branches", "constraint (broken_methods.py, line 10) asks a traced array for its value "
                      "(TracerBoolConversionError): jaxcal runs a model's methods under jax.jit"),
         ("Raises", "platform_pose (broken_methods.py, line 17) raised NameError: name 'undefined_name' is not defined"),
+        # Raised inside jaxcal, by JAX: the quick contract check names what is wrong.
+        ("WrongShape", "constraint returned 4 equations (shape (4,)), expected 6"),
     ],
 )
 def test_an_error_in_a_models_own_code_is_named_as_the_models(tmp_path, capsys, cls, message):

@@ -267,6 +267,24 @@ def _user_model_files(args) -> frozenset:
     return frozenset(files)
 
 
+def _broken_user_model(args):
+    """Where ``--model`` is the user's and a command failed inside jaxcal: what the quick
+    contract check (:func:`jaxcal.testing.check_manipulator_shapes`) finds wrong with the
+    model (a method returning the wrong shape, say), or None."""
+    if not _user_model_files(args) and ":" not in str(getattr(args, "model", "")):
+        return None
+    from .. import get_model
+    from ..testing import ManipulatorContractError, check_manipulator_shapes
+
+    try:
+        check_manipulator_shapes(get_model(args.model))
+    except ManipulatorContractError as problem:
+        return str(problem).split(": ", 1)[-1]
+    except Exception:  # noqa: BLE001 - the model cannot even be built: the original error stands
+        return None
+    return None
+
+
 def main(argv=None) -> int:
     """Run ``jaxcal ARGV`` and return its exit status (see the module docstring)."""
     args = build_parser().parse_args(argv)
@@ -297,8 +315,8 @@ def main(argv=None) -> int:
             pass
         return EXIT_BROKEN_PIPE
     except Exception as error:  # noqa: BLE001 - a bug: shown, with the line asking to report it
-        message = describe_model_error(error, _user_model_files(args))
-        if message is not None:  # the user's model raised: theirs to fix, not a bug of jaxcal's
+        message = describe_model_error(error, _user_model_files(args)) or _broken_user_model(args)
+        if message is not None:  # the user's model is broken: theirs to fix, not a bug of jaxcal's
             print(f"jaxcal {args.command}: error: model {args.model!r}: {message}", file=sys.stderr)
             return EXIT_BAD_INPUT
         traceback.print_exc()
