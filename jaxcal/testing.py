@@ -50,6 +50,7 @@ are ``n_poses`` (random poses), ``points_per_axis`` (the grid) and ``fd_poses`` 
 finite-difference check, which costs 2 forward kinematics per parameter and pose).
 """
 
+import contextlib
 import dataclasses
 import math
 import operator
@@ -75,6 +76,7 @@ from ._model_errors import describe_model_error, model_source_files
 from ._parameters import (
     AbstractParameters,
     flatten_parameters,
+    host_flat,
     parameter_fields,
     parameter_names,
     parameter_units,
@@ -478,10 +480,18 @@ def check_manipulator(
     Returns a :class:`ContractReport` of what it measured; raises
     :class:`ManipulatorContractError` naming what is wrong.
     """
-    try:
+    with _the_models_errors_named(manipulator):
         return _check_manipulator(
             manipulator, n_poses, seed, rtol, points_per_axis, fd_poses, condition_bound
         )
+
+
+@contextlib.contextmanager
+def _the_models_errors_named(manipulator):
+    """An exception raised in the model's own code becomes a :class:`ManipulatorContractError`
+    naming its method, file and line (:func:`jaxcal._model_errors.describe_model_error`)."""
+    try:
+        yield
     except ManipulatorContractError:
         raise
     except Exception as error:
@@ -502,16 +512,9 @@ def check_manipulator_shapes(manipulator: AbstractManipulator) -> None:
         isinstance(manipulator, AbstractManipulator),
         f"{type(manipulator).__name__} is not a jaxcal.AbstractManipulator",
     )
-    try:
+    with _the_models_errors_named(manipulator):
         _check_constants(manipulator, c)
         _check_shapes(manipulator, _check_parameters(manipulator, c), c)
-    except ManipulatorContractError:
-        raise
-    except Exception as error:
-        message = describe_model_error(error, model_source_files(manipulator))
-        if message is None:
-            raise
-        raise ManipulatorContractError(f"model {c.label}: {message}") from error
 
 
 def _check_manipulator(manipulator, n_poses, seed, rtol, points_per_axis, fd_poses, condition_bound):
@@ -679,7 +682,7 @@ def _check_effects(params, jac, c: _Checker):
 def _field_directions(params):
     """``(names, units, directions (n_fields, n_params))``: each field's entries of the flat
     parameter vector (its values there, zero elsewhere)."""
-    flat = np.asarray(flatten_parameters(params)[0])
+    flat = host_flat(params)
     names, units, rows = [], [], []
     for owner, field, entries in parameter_fields(params):
         row = np.zeros_like(flat)
