@@ -57,7 +57,8 @@ def _frames(error: BaseException):
         error = error.__cause__ or error.__context__
 
 
-def _one_line(error: BaseException) -> str:
+def one_line(error: BaseException) -> str:
+    """``"Type: first line of the message"``: an exception in one line."""
     lines = str(error).strip().splitlines()
     return f"{type(error).__name__}: {lines[0] if lines else ''}".rstrip(": ")
 
@@ -80,4 +81,4 @@ def describe_model_error(error: BaseException, files) -> str | None:
             "values, so no Python if, while, bool(), int(), float() or NumPy call on them; "
             "branch with jnp.where or jax.lax.cond"
         )
-    return f"{frame.name} ({where}) raised {_one_line(error)}"
+    return f"{frame.name} ({where}) raised {one_line(error)}"

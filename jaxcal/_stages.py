@@ -142,8 +142,10 @@ def second_stage(problem: CalibrationProblem, **options) -> Staged:
 
 
 @eqx.filter_jit
-def _refined_batch(problems, params, column_mask):
-    return eqx.filter_vmap(lambda problem, p: refined_problem(problem, p, column_mask))(problems, params)
+def _refined_batch(problems, params, masks):
+    """The batch's second-stage problems at ``params``, each with its own ``column_mask``
+    (``masks``: (B, n)): one program for the posed first stage and the second stage."""
+    return eqx.filter_vmap(refined_problem)(problems, params, masks)
 
 
 @eqx.filter_jit
@@ -157,13 +159,9 @@ def second_stage_batch(problems: CalibrationProblem, **options) -> Staged:
     if not problems.second_stage:
         return Staged(problems, None)
     first_mask = first_stage_mask(problems)
-    posed = _refined_batch(problems, _start_parameters(problems), device_array(first_mask))
+    each = lambda mask: device_array(np.broadcast_to(mask, (problems.start.shape[0], mask.size)))  # noqa: E731
+    posed = _refined_batch(problems, _start_parameters(problems), each(first_mask))
     first: IdentificationResult = identify_batch(posed, first_stage_solver(posed), **options)
-    everything = _refined_batch(problems, first.params, device_array(np.ones(first_mask.shape)))
+    everything = _refined_batch(problems, first.params, each(np.ones(first_mask.shape)))
     masks = device_array(resolved_mask(everything, first_mask))
-    return Staged(_refined_masked_batch(problems, first.params, masks), first)
-
-
-@eqx.filter_jit
-def _refined_masked_batch(problems, params, masks):
-    return eqx.filter_vmap(refined_problem)(problems, params, masks)
+    return Staged(_refined_batch(problems, first.params, masks), first)

@@ -271,7 +271,7 @@ def _broken_user_model(args):
     """Where ``--model`` is the user's and a command failed inside jaxcal: what the quick
     contract check (:func:`jaxcal.testing.check_manipulator_shapes`) finds wrong with the
     model (a method returning the wrong shape, say), or None."""
-    if not _user_model_files(args) and ":" not in str(getattr(args, "model", "")):
+    if ":" not in str(getattr(args, "model", "")):
         return None
     from .. import get_model
     from ..testing import ManipulatorContractError, check_manipulator_shapes

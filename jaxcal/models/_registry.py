@@ -13,6 +13,7 @@ import sys
 
 from .._errors import JaxcalInputError
 from .._manipulator import AbstractManipulator
+from .._model_errors import one_line
 from ._hexapod import Hexapod
 from ._solar_tracker import SolarTracker
 from ._three_prs import ThreePRS
@@ -90,13 +91,8 @@ def get_model(name: str) -> AbstractManipulator:
         return cls()
     except Exception as error:
         raise JaxcalInputError(
-            f"model {name!r}: {class_name}() failed: {_one_line(error)}"
+            f"model {name!r}: {class_name}() failed: {one_line(error)}"
         ) from error
-
-
-def _one_line(error: BaseException) -> str:
-    text = str(error).strip().splitlines()
-    return f"{type(error).__name__}: {text[0] if text else ''}".rstrip(": ")
 
 
 def _load_file(path: str):
@@ -129,7 +125,7 @@ def _load_file(path: str):
         spec.loader.exec_module(module)
     except Exception as error:
         del sys.modules[module_name]
-        raise JaxcalInputError(f"model file {path!r} failed to run: {_one_line(error)}") from error
+        raise JaxcalInputError(f"model file {path!r} failed to run: {one_line(error)}") from error
     finally:
         if folder in sys.path:
             sys.path.remove(folder)
@@ -141,7 +137,7 @@ def _import_module(module_name: str):
         return importlib.import_module(module_name)
     except Exception as error:
         raise JaxcalInputError(
-            f"model module {module_name!r} cannot be imported: {_one_line(error)}"
+            f"model module {module_name!r} cannot be imported: {one_line(error)}"
         ) from error
 
 
