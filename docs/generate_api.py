@@ -16,14 +16,16 @@ sys.path.insert(0, os.path.dirname(HERE))
 
 import jaxcal  # noqa: E402
 import jaxcal.design  # noqa: E402
+import jaxcal.measurements  # noqa: E402
 import jaxcal.study  # noqa: E402
 import jaxcal.testing  # noqa: E402
 
 MODULES = (
     ("jaxcal", jaxcal, "Everything a user calls: models, kinematics, identification, files."),
     ("jaxcal.design", jaxcal.design, "Design studies: where to measure, and what to build."),
+    ("jaxcal.measurements", jaxcal.measurements, "Instruments beyond the pose: points, their coordinates, a ballbar; your own by name."),
     ("jaxcal.study", jaxcal.study, "The reference study (`jaxcal reproduce`) as functions."),
-    ("jaxcal.testing", jaxcal.testing, "The contract every manipulator passes."),
+    ("jaxcal.testing", jaxcal.testing, "The contracts every manipulator and every instrument pass."),
 )
 
 

@@ -6,7 +6,7 @@ JAX to float64 and sets the thread settings jaxcal's benchmarks justified). ``do
 lists every public name.
 """
 
-from . import models
+from . import measurements, models
 from ._batch import concatenate_problems, identify_batch, problem_batch, repeat_problem, stack_problems, sweep
 from ._calibration import CalibrationResult, calibrate, unseen_directions
 from ._compensation_table import CompensationTable, InterpolationError, compensation_table, interpolate, interpolation_error
@@ -64,7 +64,8 @@ from ._kinematics import (
     within_stroke,
 )
 from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS, AbstractManipulator, tool_point_of
-from ._measurement import Measurement
+from ._instrumented import Instrumented, InstrumentedParameters
+from ._measurement import AbstractMeasurement, Measurement
 from ._methods import METHODS, ROBUST_MAX_ITERATIONS, RULES, default_grid, make_solver
 from ._parameter_choice import ParameterChoice, RuleCurves, choose_parameter, rule_curves
 from ._parameters import (
@@ -91,6 +92,7 @@ __version__ = "0.2.0"
 __all__ = [
     "ANGLE_ERROR",
     "AbstractManipulator",
+    "AbstractMeasurement",
     "AbstractParameters",
     "AbstractSolver",
     "CalibrationData",
@@ -106,6 +108,8 @@ __all__ = [
     "IdentificationError",
     "IdentificationJacobian",
     "IdentificationResult",
+    "Instrumented",
+    "InstrumentedParameters",
     "InterpolationError",
     "InverseKinematicsResult",
     "JaxcalError",
@@ -170,6 +174,7 @@ __all__ = [
     "inverse_kinematics",
     "make_solver",
     "measurement_setup",
+    "measurements",
     "model_identifiability",
     "models",
     "output_error_statistics",

@@ -216,12 +216,14 @@ def output_errors(
 
 @eqx.filter_jit
 def output_error_statistics(
-    manipulator: AbstractManipulator, model_params, true_params, targets, true_batched: bool = False
+    manipulator: AbstractManipulator, model_params, true_params, targets, true_batched: bool = False,
+    align: bool = False,
 ) -> OutputErrorStatistics:
     """:class:`OutputErrorStatistics` of a batch of models (leading axis B of
     ``model_params``) driving the real machine ``true_params`` (one, or a batch B when
-    ``true_batched``) to ``targets`` (N, n_task), in one compiled call; fields (B,)."""
+    ``true_batched``) to ``targets`` (N, n_task), in one compiled call; fields (B,). With
+    ``align``, each after its best rigid alignment (see :func:`output_errors`)."""
     in_axes = (0, 0 if true_batched else None)
-    return jax.vmap(lambda m, t: output_errors(manipulator, m, t, targets).statistics(), in_axes=in_axes)(
+    return jax.vmap(lambda m, t: output_errors(manipulator, m, t, targets, align=align).statistics(), in_axes=in_axes)(
         model_params, true_params
     )

@@ -63,7 +63,7 @@ from ._errors import JaxcalInputError
 from ._identifiability import base_parameter_indices, resolve_second_stage
 from ._jacobian import identification_jacobian, predict_measurements
 from ._kinematics import inverse_kinematics, sample_tasks
-from ._manipulator import AbstractManipulator, nominal_parameters_of, tool_point_of
+from ._manipulator import AbstractManipulator, WrappedManipulator, nominal_parameters_of, tool_point_of
 from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
 from ._problem import datum_metric, gauge_basis
@@ -103,7 +103,7 @@ class FramedParameters(AbstractParameters):
     units: ClassVar[dict] = {"instrument_position": "m", "instrument_angles": "rad", "target_point": "m"}
 
 
-class MeasurementFrames(AbstractManipulator):
+class MeasurementFrames(WrappedManipulator):
     """``manipulator`` as seen by an instrument in its own frame, at an unknown point.
 
     **Arguments:**
@@ -139,36 +139,6 @@ class MeasurementFrames(AbstractManipulator):
         if clash:
             raise JaxcalInputError(f"model {self.manipulator.name!r} has a parameter named like a frame field: {sorted(clash)}")
 
-    # The manipulator's description.
-
-    @property
-    def name(self):
-        return self.manipulator.name
-
-    @property
-    def description(self):
-        return self.manipulator.description
-
-    @property
-    def actuator_names(self):
-        return self.manipulator.actuator_names
-
-    @property
-    def configuration_names(self):
-        return self.manipulator.configuration_names
-
-    @property
-    def task_components(self):
-        return self.manipulator.task_components
-
-    @property
-    def stroke(self):
-        return self.manipulator.stroke
-
-    @property
-    def output_range(self):
-        return self.manipulator.output_range
-
     @property
     def measurement_point(self):
         return (0.0, 0.0, 0.0) if self.target is not None else self.manipulator.measurement_point
@@ -178,16 +148,6 @@ class MeasurementFrames(AbstractManipulator):
         """The wrapped manipulator's tool point; the target frame's origin (the pose already
         carries the target) when the target is identified."""
         return (0.0, 0.0, 0.0) if self.target is not None else tool_point_of(self.manipulator)
-
-    @property
-    def commanded(self) -> AbstractManipulator:
-        """The wrapped manipulator: its inverse kinematics commands the machine."""
-        return self.manipulator
-
-    @property
-    def n_geometry(self) -> int:
-        """Number of the manipulator's own flat parameters (the first of the flat order)."""
-        return len(parameter_names(nominal_parameters_of(self.manipulator)))
 
     @property
     def gauge_parameters(self) -> tuple:
@@ -209,9 +169,6 @@ class MeasurementFrames(AbstractManipulator):
             target_point=None if self.target is None else jnp.asarray(self.target, dtype=jnp.float64),
         )
 
-    def constraint(self, configuration, actuators, params):
-        return self.manipulator.constraint(configuration, actuators, params.geometry)
-
     def platform_pose(self, configuration, params):
         pose = self.manipulator.platform_pose(configuration, params.geometry)
         position, rotation = pose[:3], rotation_from_angles(pose[3:])
@@ -222,15 +179,6 @@ class MeasurementFrames(AbstractManipulator):
         turn = rotation_from_angles(params.instrument_angles)
         position = params.instrument_position + small_matmul(turn, position)
         return jnp.concatenate([position, angles_from_rotation(small_matmul(turn, rotation))])
-
-    def home_configuration(self):
-        return self.manipulator.home_configuration()
-
-    def in_working_mode(self, configuration, actuators, params):
-        return self.manipulator.in_working_mode(configuration, actuators, params.geometry)
-
-    def inverse_kinematics_guess(self, task, params):
-        return self.manipulator.inverse_kinematics_guess(task, params.geometry)
 
     # Between the wrapper's parameters and the manipulator's.
 

@@ -34,7 +34,7 @@ from ._errors import JaxcalInputError
 from ._jacobian import identification_jacobian
 from ._kinematics import inverse_kinematics, sample_tasks
 from ._manipulator import AbstractManipulator, nominal_parameters_of
-from ._measurement import Measurement
+from ._measurement import AbstractMeasurement, Measurement
 from ._parameters import parameter_indices, parameter_names
 
 #: Default relative tolerance on singular values for the numerical rank.
@@ -256,10 +256,9 @@ def model_identifiability(
 GENERIC_SEED = 2016
 
 
-@functools.lru_cache(maxsize=32)
-def _six_dof_jacobian(manipulator: AbstractManipulator, n_poses: int, seed: int, generic: bool):
-    """The 6-DOF identification Jacobian of all parameters at ``n_poses`` random poses, at the
-    nominal or the generic geometry (one compiled Jacobian serves every measurement)."""
+def _base_set_poses(manipulator: AbstractManipulator, n_poses: int, seed: int, generic: bool):
+    """``(params, actuators)``: the nominal or generic geometry, and the commands of
+    ``n_poses`` random poses, from which base sets are found."""
     from ._simulation import perturb_parameters
 
     params = nominal_parameters_of(manipulator)
@@ -268,16 +267,45 @@ def _six_dof_jacobian(manipulator: AbstractManipulator, n_poses: int, seed: int,
     tasks = sample_tasks(manipulator, jax.random.PRNGKey(seed), n_poses)
     commanded = manipulator.commanded
     q = inverse_kinematics(commanded, nominal_parameters_of(commanded), tasks).actuators
+    return params, q
+
+
+@functools.lru_cache(maxsize=32)
+def _six_dof_jacobian(manipulator: AbstractManipulator, n_poses: int, seed: int, generic: bool):
+    """The 6-DOF identification Jacobian of all parameters at ``n_poses`` random poses, at the
+    nominal or the generic geometry (one compiled Jacobian serves every measurement)."""
+    params, q = _base_set_poses(manipulator, n_poses, seed, generic)
     six = Measurement(dof=6, tool_point=manipulator.measurement_point)
     return identification_jacobian(manipulator, params, q, six)
 
 
+@functools.lru_cache(maxsize=32)
+def _instrument_jacobian(manipulator, instrument, n_poses: int, seed: int, generic: bool):
+    """As :func:`_six_dof_jacobian`, for an instrument other than the pose."""
+    params, q = _base_set_poses(manipulator, n_poses, seed, generic)
+    return identification_jacobian(manipulator, params, q, instrument)
+
+
 def _measured_rows(manipulator, dof, n_poses, seed, generic):
-    """The column-normalised rows of the ``dof``-DOF measurement, (rows, n_params), NumPy."""
-    measurement = Measurement(dof=dof, tool_point=manipulator.measurement_point)
+    """The weighted rows (rows, n_params) of the measurement ``dof`` (see
+    :func:`base_parameter_indices`), NumPy."""
+    if isinstance(dof, AbstractMeasurement) and not isinstance(dof, Measurement):
+        jac = _instrument_jacobian(manipulator, dof, n_poses, seed, generic)
+        return np.asarray(jac.weighted(dof))
+    measurement = Measurement(dof=pose_dof(dof), tool_point=manipulator.measurement_point)
     six = _six_dof_jacobian(manipulator, n_poses, seed, generic)
     rows = six.jacobian[:, np.asarray(measurement.components), :] * measurement.weights[None, :, None]
     return np.asarray(rows.reshape(-1, rows.shape[-1]))
+
+
+def pose_dof(measured):
+    """The number of pose components of ``measured`` (6, 5 or 3, or a :class:`Measurement`);
+    None for an instrument other than the pose."""
+    if isinstance(measured, Measurement):
+        return measured.dof
+    if isinstance(measured, AbstractMeasurement):
+        return None
+    return int(measured)
 
 
 #: The poses (count, seed) from which the base sets are found by default.
@@ -289,7 +317,8 @@ def shipped_base_set(manipulator: AbstractManipulator, geometry: str, dof: int, 
     for its ``"nominal"`` or ``"generic"`` geometry under ``dof``-DOF measurement from the
     default poses, or None where it ships none for this manipulator."""
     table = type(manipulator).__dict__.get("base_set_exclusions") or {}
-    excluded = table.get(geometry, {}).get(dof)
+    dof = pose_dof(dof)
+    excluded = table.get(geometry, {}).get(dof) if dof is not None else None
     if excluded is None or (n_poses, seed) != (BASE_SET_POSES, BASE_SET_SEED):
         return None
     try:
@@ -309,7 +338,8 @@ def base_parameter_indices(
     """Flat indices of the base (identifiable) parameter set of the complete model.
 
     Computed at the nominal geometry from ``n_poses`` random poses under ``dof``-DOF
-    measurement at the model's ``measurement_point`` (see :func:`identifiability`), among the
+    measurement at the model's ``measurement_point`` (see :func:`identifiability`), or under
+    the instrument ``dof`` (an :class:`jaxcal.AbstractMeasurement` other than the pose), among the
     parameters that are not :attr:`~jaxcal.AbstractManipulator.gauge_parameters`, which are
     then added (their duplicated freedoms are the datum's to fix). The
     reference study identifies the 6-DOF base set whatever is measured; pass the ``dof``
@@ -368,23 +398,31 @@ def resolve_second_stage(manipulator: AbstractManipulator, measurement: Measurem
     if not isinstance(identified, str):
         return ()
     first = resolve_identified(manipulator, measurement, identified)
-    dof = 6 if identified == "complete" else measurement.dof
+    dof = 6 if identified == "complete" and isinstance(measurement, Measurement) else _measured_key(measurement)
     extended = generic_base_indices(manipulator, dof, first)
     return extended if len(extended) > len(first) else ()
+
+
+def _measured_key(measurement: AbstractMeasurement):
+    """What the base sets of ``measurement`` are found from, and cached by: the pose's dof,
+    or the instrument itself."""
+    return measurement.dof if isinstance(measurement, Measurement) else measurement
 
 
 def resolve_identified(manipulator: AbstractManipulator, measurement: Measurement, identified) -> tuple:
     """Flat indices to identify (ascending tuple).
 
-    ``"complete"``: the 6-DOF base set of the complete model, as in the reference study;
-    ``"measured"``: the base set of the measurement used; or a sequence of parameter names
-    or flat indices.
+    ``"complete"``: the 6-DOF base set of the complete model, as in the reference study (for
+    a pose measurement; for any other instrument, its own base set: a 6-DOF pose sees neither
+    the instrument's unknowns nor the directions it loses, so there is no common set to
+    compare on); ``"measured"``: the base set of the measurement used; or a sequence of
+    parameter names or flat indices.
     """
     if isinstance(identified, str):
-        if identified == "complete":
+        if identified == "complete" and isinstance(measurement, Measurement):
             return base_parameter_indices(manipulator, 6)
-        if identified == "measured":
-            return base_parameter_indices(manipulator, measurement.dof)
+        if identified in IDENTIFIED_SETS:
+            return base_parameter_indices(manipulator, _measured_key(measurement))
         raise JaxcalInputError(
             f"identified must be one of {', '.join(map(repr, IDENTIFIED_SETS))} or parameter names, "
             f"got {identified!r}"

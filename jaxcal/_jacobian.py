@@ -26,7 +26,8 @@ import numpy as np
 from ._errors import JaxcalInputError
 from ._kinematics import check_batch_shape, forward_kinematics
 from ._manipulator import AbstractManipulator
-from ._measurement import Measurement
+from ._instrumented import check_instrument, predicted_reading, reading_at_pose
+from ._measurement import AbstractMeasurement
 from ._parameters import AbstractParameters, flatten_parameters
 from ._root import NewtonOptions
 from ._small_linalg import small_matmul
@@ -50,7 +51,7 @@ class IdentificationJacobian(eqx.Module):
     converged: jax.Array
     configuration: jax.Array
 
-    def weighted(self, measurement: Measurement):
+    def weighted(self, measurement: AbstractMeasurement):
         """The stacked, weighted Jacobian (N * dof, n_params): each row divided by its std."""
         scaled = self.jacobian * measurement.weights[None, :, None]
         return scaled.reshape(-1, scaled.shape[-1])
@@ -114,14 +115,15 @@ def predict_measurements(
     manipulator: AbstractManipulator,
     params: AbstractParameters,
     actuators,
-    measurement: Measurement,
+    measurement: AbstractMeasurement,
 ):
     """``(prediction (N, dof), converged (N,))`` for actuator inputs (N, n_actuators), m."""
     actuators = _check_actuator_batch(manipulator, actuators)
+    check_instrument(manipulator, measurement)
 
     def one(q):
         fk = forward_kinematics(manipulator, params, q)
-        return measurement.measure(fk.pose), fk.converged
+        return reading_at_pose(manipulator, measurement, fk.pose, params), fk.converged
 
     return jax.vmap(one)(actuators)
 
@@ -131,7 +133,7 @@ def identification_jacobian(
     manipulator: AbstractManipulator,
     params: AbstractParameters,
     actuators,
-    measurement: Measurement,
+    measurement: AbstractMeasurement,
     columns: tuple = None,
     initial_configurations=None,
     newton: NewtonOptions = NewtonOptions(),
@@ -147,6 +149,7 @@ def identification_jacobian(
     iteration limits (:class:`jaxcal.NewtonOptions`). Jit- and vmap-compatible.
     """
     actuators = _check_actuator_batch(manipulator, actuators)
+    check_instrument(manipulator, measurement)
     flat, unflatten = flatten_parameters(params)
     index = _check_columns(columns, flat.shape[0])
     selected = flat[index]
@@ -163,12 +166,15 @@ def identification_jacobian(
             manipulator.home_configuration(), (actuators.shape[0], manipulator.n_configuration)
         )
 
-    # The measured components depend on the parameters only through the platform pose: on
-    # none of the 3-PRS's, on 21 of the tracker's 43 (the platform frame's, not the legs').
+    # The reading depends on the parameters only through the platform pose and the
+    # instrument's own: on none of the 3-PRS's, on 21 of the tracker's 43 (the platform
+    # frame's, not the legs').
     # Only those columns of m_p get tangents (the tracker's Jacobian at N = 200: 2.8 -> 2.5 ms);
     # ``spread`` puts each in its place, and the zero column appended to them everywhere else.
     pose_columns = np.flatnonzero(
-        _flat_entries_used(manipulator.platform_pose, manipulator.home_configuration(), params)[index]
+        _flat_entries_used(
+            lambda x, p: predicted_reading(manipulator, measurement, x, p), manipulator.home_configuration(), params
+        )[index]
     )
     spread = np.full(index.size, pose_columns.size)
     spread[pose_columns] = np.arange(pose_columns.size)
@@ -182,7 +188,7 @@ def identification_jacobian(
             return manipulator.constraint(x, q, at(chosen))
 
         def measured(x, chosen):
-            return measurement.measure(manipulator.platform_pose(x, at(chosen)))
+            return predicted_reading(manipulator, measurement, x, at(chosen))
 
         loops_x = jax.jacfwd(loops, argnums=0)(configuration, selected)
         loops_p = jax.jacfwd(loops, argnums=1)(configuration, selected)
@@ -193,7 +199,7 @@ def identification_jacobian(
         measured_p = jnp.concatenate([measured_pose_p, zero], axis=1)[:, spread]
         adjoint = jnp.linalg.solve(loops_x.T, measured_x.T)  # (n_configuration, dof)
         jac = measured_p - small_matmul(adjoint.T, loops_p)
-        return jac, measurement.measure(fk.pose), fk.converged, configuration
+        return jac, reading_at_pose(manipulator, measurement, fk.pose, params), fk.converged, configuration
 
     jac, prediction, converged, configuration = jax.vmap(one)(actuators, initial_configurations)
     return IdentificationJacobian(jac, prediction, converged, jax.lax.stop_gradient(configuration))

@@ -28,7 +28,7 @@ import numpy as np
 
 from ._arrays import device_array
 from ._errors import JaxcalInputError
-from ._parameters import AbstractParameters
+from ._parameters import AbstractParameters, parameter_names
 
 POSE_COMPONENT_NAMES = ("x", "y", "z", "alpha", "beta", "gamma")
 POSE_COMPONENT_UNITS = ("m", "m", "m", "rad", "rad", "rad")
@@ -220,3 +220,74 @@ def tool_point_of(manipulator: AbstractManipulator) -> tuple:
             f"model {manipulator.name!r}: {which} must be 3 finite numbers (m, platform frame), got {point!r}"
         )
     return values
+
+
+class WrappedManipulator(AbstractManipulator):
+    """A manipulator that adds parameters of its own to another one (``manipulator``), whose
+    parameters sit in the wrapper's as the field ``geometry``: the base of
+    :class:`jaxcal.MeasurementFrames` and :class:`jaxcal.Instrumented`.
+
+    The description (name, actuators, configuration, task, stroke, output range, measured and
+    tool points) and the loops are the wrapped manipulator's; ``commanded`` is the wrapped
+    manipulator, which commands the machine with ``params.geometry``.
+    """
+
+    manipulator: eqx.AbstractVar[AbstractManipulator]
+
+    @property
+    def name(self):
+        return self.manipulator.name
+
+    @property
+    def description(self):
+        return self.manipulator.description
+
+    @property
+    def actuator_names(self):
+        return self.manipulator.actuator_names
+
+    @property
+    def configuration_names(self):
+        return self.manipulator.configuration_names
+
+    @property
+    def task_components(self):
+        return self.manipulator.task_components
+
+    @property
+    def stroke(self):
+        return self.manipulator.stroke
+
+    @property
+    def output_range(self):
+        return self.manipulator.output_range
+
+    @property
+    def measurement_point(self):
+        return self.manipulator.measurement_point
+
+    @property
+    def tool_point(self):
+        return tool_point_of(self.manipulator)
+
+    @property
+    def commanded(self) -> AbstractManipulator:
+        """The wrapped manipulator: its inverse kinematics commands the machine."""
+        return self.manipulator
+
+    @property
+    def n_geometry(self) -> int:
+        """Number of the wrapped manipulator's flat parameters (the first of the flat order)."""
+        return len(parameter_names(nominal_parameters_of(self.manipulator)))
+
+    def constraint(self, configuration, actuators, params):
+        return self.manipulator.constraint(configuration, actuators, params.geometry)
+
+    def home_configuration(self):
+        return self.manipulator.home_configuration()
+
+    def in_working_mode(self, configuration, actuators, params):
+        return self.manipulator.in_working_mode(configuration, actuators, params.geometry)
+
+    def inverse_kinematics_guess(self, task, params):
+        return self.manipulator.inverse_kinematics_guess(task, params.geometry)

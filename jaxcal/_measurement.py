@@ -1,8 +1,17 @@
-"""Measurement models: which components of the pose an instrument measures, and how well.
+"""Measurement models: what an instrument reads at a pose of the platform, and how well.
 
-The instrument measures the pose of a tool frame fixed to the platform: its origin is
+A measurement model (:class:`AbstractMeasurement`) gives, for the platform pose (6,: x, y, z in
+m, alpha, beta, gamma in rad, as in :mod:`jaxcal._rotation`), the instrument's reading: a
+vector of ``dof`` components, each named and in m or rad, each with its noise standard
+deviation. Where the instrument has unknowns of its own (a ballbar's pivots, the reflectors'
+places on the platform), :meth:`AbstractMeasurement.nominal_parameters` gives them with their
+nominal values, and :class:`jaxcal.Instrumented` identifies them with the geometry; otherwise
+the reading is a function of the pose alone. The built-in instruments other than the pose are
+in :mod:`jaxcal.measurements`.
+
+:class:`Measurement` is the pose of a tool frame fixed to the platform: its origin is
 ``tool_point`` (platform frame, m; the platform origin by default), its axes are the platform's.
-Measured components, in m and rad (angles as in :mod:`jaxcal._rotation`):
+Measured components, in m and rad:
 
 - 6-DOF (``dof=6``): x, y, z, alpha, beta, gamma.
 - 5-DOF (``dof=5``): x, y, z, alpha, beta; everything but gamma, the rotation about the platform
@@ -10,11 +19,12 @@ Measured components, in m and rad (angles as in :mod:`jaxcal._rotation`):
   5-DOF probe does not see.
 - 3-DOF (``dof=3``): x, y, z only, the common laser-tracker case.
 
-Weighting: every residual row is divided by the standard deviation of its component
-(``position_std`` in m, ``orientation_std`` in rad), which makes the rows dimensionless and of
-equal statistical weight; the weighted least-squares solution is then the maximum-likelihood
-one for independent Gaussian noise.
+Weighting: every residual row is divided by the standard deviation of its component, which
+makes the rows dimensionless and of equal statistical weight; the weighted least-squares
+solution is then the maximum-likelihood one for independent Gaussian noise.
 """
+
+import abc
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -28,8 +38,60 @@ from ._small_linalg import small_matmul
 _COMPONENTS = {6: (0, 1, 2, 3, 4, 5), 5: (0, 1, 2, 3, 4), 3: (0, 1, 2)}
 
 
-class Measurement(eqx.Module):
-    """A measurement model (see the module docstring).
+class AbstractMeasurement(eqx.Module):
+    """An instrument: its reading (``dof`` components) as a pure function of the platform pose.
+
+    Subclasses give `component_names` and `component_units` (tuples of ``dof`` names, and of
+    ``"m"`` or ``"rad"``), `standard_deviations` ((dof,), in those units) and :meth:`read`;
+    an instrument with unknowns of its own also gives :meth:`nominal_parameters`. Fields that
+    set the compiled program (constants, stds) are static: an instrument is hashable, so that
+    the base sets found for it are cached.
+    """
+
+    @property
+    @abc.abstractmethod
+    def component_names(self) -> tuple:
+        """Names of the ``dof`` components of a reading."""
+
+    @property
+    @abc.abstractmethod
+    def component_units(self) -> tuple:
+        """Unit of each component, ``"m"`` or ``"rad"``."""
+
+    @property
+    @abc.abstractmethod
+    def standard_deviations(self):
+        """(dof,) noise standard deviation of each component, in its unit."""
+
+    @abc.abstractmethod
+    def read(self, pose, params):
+        """The reading (dof,) at the platform pose (6,), m and rad, with the instrument's own
+        parameters ``params`` (:meth:`nominal_parameters`' type; None for one that has none).
+        A pure JAX function, differentiable in both."""
+
+    def nominal_parameters(self):
+        """The instrument's own unknowns (an :class:`jaxcal.AbstractParameters`) at their
+        nominal values, identified with the geometry by :class:`jaxcal.Instrumented`; None
+        when it has none (the default)."""
+        return None
+
+    @property
+    def dof(self) -> int:
+        """Number of components of one reading."""
+        return len(self.component_names)
+
+    @property
+    def weights(self):
+        """(dof,) row weights, ``1 / standard_deviations``."""
+        return 1.0 / self.standard_deviations
+
+    def measure(self, pose):
+        """The reading (dof,) at the platform pose (6,), the instrument at its nominal values."""
+        return self.read(pose, self.nominal_parameters())
+
+
+class Measurement(AbstractMeasurement):
+    """The pose of a tool frame, in full or in part (see the module docstring).
 
     **Arguments:**
 
@@ -39,7 +101,7 @@ class Measurement(eqx.Module):
     - `tool_point`: (3,) measured point in the platform frame, m.
     """
 
-    dof: int = eqx.field(static=True, default=6)
+    dof: int = eqx.field(static=True, default=6)  # type: ignore[assignment]
     position_std: float = eqx.field(static=True, default=5e-6)
     orientation_std: float = eqx.field(static=True, default=2e-5)
     tool_point: tuple = eqx.field(static=True, default=(0.0, 0.0, 0.0))
@@ -73,13 +135,10 @@ class Measurement(eqx.Module):
         std = [self.position_std] * 3 + [self.orientation_std] * 3
         return device_array([std[i] for i in self.components], jnp.float64)
 
-    @property
-    def weights(self):
-        """(dof,) row weights, ``1 / standard_deviations``."""
-        return 1.0 / self.standard_deviations
-
-    def measure(self, pose):
-        """Measured components (dof,) of the tool frame for a platform pose (6,)."""
+    def read(self, pose, params=None):
+        """Measured components (dof,) of the tool frame for a platform pose (6,); the pose
+        measurement has no parameters of its own (``params`` is None)."""
+        del params
         tool = pose[:3] + small_matmul(rotation_from_angles(pose[3:]), jnp.asarray(self.tool_point))
         full = jnp.concatenate([tool, pose[3:]])
         return full[jnp.asarray(self.components)]

@@ -36,7 +36,8 @@ from ._errors import JaxcalInputError
 from ._identifiability import RANK_RTOL, resolve_identified, resolve_second_stage
 from ._jacobian import identification_jacobian
 from ._manipulator import AbstractManipulator, nominal_parameters_of
-from ._measurement import Measurement
+from ._instrumented import check_instrument
+from ._measurement import AbstractMeasurement, Measurement
 from ._parameters import AbstractParameters, flatten_parameters, host_flat, parameter_names, parameter_units
 from ._prior import prior_precision
 from ._root import NewtonOptions
@@ -68,6 +69,13 @@ class Linearisation(eqx.Module):
         return jnp.linalg.norm(self.residual)
 
 
+def _described(measurement) -> str:
+    """``"5-DOF measurement"``, or the instrument's class and components."""
+    if isinstance(measurement, Measurement):
+        return f"{measurement.dof}-DOF measurement"
+    return f"{type(measurement).__name__} ({', '.join(measurement.component_names)})"
+
+
 def _check_data(manipulator, measurement, data):
     if data.actuators.ndim != 2 or data.actuators.shape[1] != manipulator.n_actuators:
         raise JaxcalInputError(
@@ -77,7 +85,7 @@ def _check_data(manipulator, measurement, data):
     if data.measured.shape != (data.actuators.shape[0], measurement.dof):
         raise JaxcalInputError(
             f"data.measured must have shape ({data.actuators.shape[0]}, {measurement.dof}) for "
-            f"{measurement.dof}-DOF measurement, got {tuple(data.measured.shape)}"
+            f"{_described(measurement)}, got {tuple(data.measured.shape)}"
         )
     if data.row_weights.shape != (data.actuators.shape[0],):
         raise JaxcalInputError(
@@ -244,8 +252,9 @@ class CalibrationProblem(eqx.Module):
     - `manipulator`, `measurement`: the model and what was measured.
     - `data`: a :class:`jaxcal.CalibrationData` with ``measurement.dof`` measured columns.
     - `identified`: ``"complete"`` (the 6-DOF base set of the complete model, as in the
-      reference study; the default), ``"measured"`` (the base set of this measurement), or a
-      sequence of parameter names or flat indices.
+      reference study; the default; for an instrument other than a pose measurement, its own
+      base set), ``"measured"`` (the base set of this measurement), or a sequence of
+      parameter names or flat indices.
     - `start`: where the iteration starts (parameters pytree); the reference by default.
     - `reference`: what regularisation pulls towards and the value of every parameter not
       identified; ``start`` by default, or the nominal parameters when neither is given.
@@ -289,7 +298,7 @@ class CalibrationProblem(eqx.Module):
     """
 
     manipulator: AbstractManipulator = eqx.field(static=True)
-    measurement: Measurement = eqx.field(static=True)
+    measurement: AbstractMeasurement = eqx.field(static=True)
     data: CalibrationData
     identified: tuple = eqx.field(static=True)
     second_stage: tuple = eqx.field(static=True)
@@ -305,7 +314,7 @@ class CalibrationProblem(eqx.Module):
     def __init__(
         self,
         manipulator: AbstractManipulator,
-        measurement: Measurement,
+        measurement: AbstractMeasurement,
         data: CalibrationData,
         identified="complete",
         start: AbstractParameters = None,
@@ -318,8 +327,7 @@ class CalibrationProblem(eqx.Module):
         require_float64()
         if not isinstance(manipulator, AbstractManipulator):
             raise JaxcalInputError(f"manipulator must be an AbstractManipulator, got {type(manipulator).__name__}")
-        if not isinstance(measurement, Measurement):
-            raise JaxcalInputError(f"measurement must be a jaxcal.Measurement, got {type(measurement).__name__}")
+        check_instrument(manipulator, measurement)
         if not isinstance(data, CalibrationData):
             raise JaxcalInputError(f"data must be a jaxcal.CalibrationData, got {type(data).__name__}")
         _check_data(manipulator, measurement, data)

@@ -42,6 +42,9 @@ wrong. It returns a summary of what it measured when everything holds.
    is of the order of the travel its output range uses (not 100 times wider: a stroke in mm),
    and angle ranges lie within +-pi.
 
+Instruments have a contract of their own: :func:`check_measurement` (see
+:mod:`jaxcal._measurement_contract`).
+
 A method that raises, or that branches in Python on a traced array (``if x > 0`` inside
 ``jit``), fails the check with a message naming the method, its file and line, and the rule.
 
@@ -82,6 +85,7 @@ from ._parameters import (
     parameter_units,
 )
 from ._measurement import Measurement
+from ._measurement_contract import MeasurementContractError, MeasurementReport, check_measurement
 from ._simulation import perturb_parameters
 
 #: Tolerance (m, rad) of the forward-inverse round trip, as in :func:`jaxcal.check_workspace`.
@@ -756,7 +760,10 @@ def _check_units(m, params, q, configurations, c: _Checker):
 __all__ = [
     "ContractReport",
     "ManipulatorContractError",
+    "MeasurementContractError",
+    "MeasurementReport",
     "ROUND_TRIP_TOLERANCE",
     "check_manipulator",
     "check_manipulator_shapes",
+    "check_measurement",
 ]

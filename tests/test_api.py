@@ -46,7 +46,7 @@ def test_without_configure_jaxcal_refuses_to_compute_in_float32():
     assert "jaxcal computes in float64" in done.stderr and "jaxcal.configure()" in done.stderr
 
 
-@pytest.mark.parametrize("module", [jaxcal, jaxcal.study, jaxcal.testing], ids=lambda m: m.__name__)
+@pytest.mark.parametrize("module", [jaxcal, jaxcal.measurements, jaxcal.study, jaxcal.testing], ids=lambda m: m.__name__)
 def test_public_names_are_sorted_and_exist(module):
     assert list(module.__all__) == sorted(module.__all__)
     for name in module.__all__:

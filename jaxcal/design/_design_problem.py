@@ -49,8 +49,9 @@ from .._errors import JaxcalInputError
 from .._identifiability import resolve_identified
 from .._jacobian import identification_jacobian
 from .._kinematics import check_batch_shape, forward_kinematics, inverse_kinematics, task_grid
+from .._instrumented import check_instrument
 from .._manipulator import AbstractManipulator, nominal_parameters_of
-from .._measurement import Measurement
+from .._measurement import AbstractMeasurement, Measurement
 from .._parameters import AbstractParameters, flatten_parameters
 from .._rotation import rotation_from_angles
 
@@ -68,7 +69,7 @@ class DesignProblem(eqx.Module):
 
     - `manipulator`: the model (its design dimensions are leaves, so that a structure study
       can trace them).
-    - `measurement`: the :class:`jaxcal.Measurement` of the plan (static).
+    - `measurement`: the instrument of the plan (a :class:`jaxcal.AbstractMeasurement`; static).
     - `identified`: ascending tuple of flat parameter indices (static).
     - `params`: the nominal parameters of ``manipulator`` (SI units).
     - `column_scale`: (n,) ``d``, per m or rad: RMS per pose of each weighted column over the
@@ -80,7 +81,7 @@ class DesignProblem(eqx.Module):
     """
 
     manipulator: AbstractManipulator
-    measurement: Measurement = eqx.field(static=True)
+    measurement: AbstractMeasurement = eqx.field(static=True)
     identified: tuple = eqx.field(static=True)
     params: AbstractParameters
     column_scale: jax.Array
@@ -148,13 +149,19 @@ def plan_jacobian(problem: DesignProblem, tasks):
     return jacobian / problem.column_scale
 
 
+def _target_point(measurement, manipulator) -> tuple:
+    """The platform point (m) whose pose the targets are: the pose measurement's tool point,
+    or, for another instrument, the model's ``measurement_point``."""
+    return measurement.tool_point if isinstance(measurement, Measurement) else manipulator.measurement_point
+
+
 def with_geometry(problem: DesignProblem, manipulator: AbstractManipulator) -> DesignProblem:
     """The same problem (measurement, identified set, column scale, targets) for another
     geometry of the same model: its nominal parameters and task Jacobian recomputed.
     Traceable: the design dimensions of ``manipulator`` may be JAX tracers."""
     params = nominal_parameters_of(manipulator)
     target_jacobian = tool_frame_jacobian(
-        manipulator, params, problem.identified, problem.targets, problem.measurement.tool_point
+        manipulator, params, problem.identified, problem.targets, _target_point(problem.measurement, manipulator)
     )
     return DesignProblem(
         manipulator, problem.measurement, problem.identified, params, problem.column_scale,
@@ -170,9 +177,10 @@ def design_problem(
     position_std: float = 5e-6,
     orientation_std: float = 2e-5,
     targets=None,
+    measurement: AbstractMeasurement = None,
 ) -> DesignProblem:
     """A :class:`DesignProblem` for ``manipulator`` under ``dof``-DOF measurement at its
-    ``measurement_point``.
+    ``measurement_point``, or under another instrument.
 
     **Arguments:**
 
@@ -182,6 +190,11 @@ def design_problem(
     - `points_per_axis`: the target grid over the output range (:data:`TARGET_POINTS`).
     - `position_std`, `orientation_std`: measurement noise std, m and rad (5e-6, 2e-5).
     - `targets`: (M, n_task) targets instead of the grid.
+    - `measurement`: an instrument (a :class:`jaxcal.AbstractMeasurement`, e.g. a
+      :class:`jaxcal.measurements.Ballbar`) instead of the pose measurement that ``dof`` and
+      the stds describe; ``manipulator`` is then :class:`jaxcal.Instrumented` with it where
+      it has unknowns of its own. The targets are still the pose of the model's
+      ``measurement_point``: the plan is judged on the tool, whatever instrument reads it.
 
     Raises :class:`jaxcal.JaxcalInputError` for bad arguments, and when the kinematics fail
     at a target.
@@ -189,8 +202,12 @@ def design_problem(
     require_float64()
     if not isinstance(manipulator, AbstractManipulator):
         raise JaxcalInputError(f"manipulator must be an AbstractManipulator, got {type(manipulator).__name__}")
-    measurement = Measurement(dof=dof, position_std=position_std, orientation_std=orientation_std,
-                              tool_point=manipulator.measurement_point)
+    if measurement is None:
+        measurement = Measurement(dof=dof, position_std=position_std, orientation_std=orientation_std,
+                                  tool_point=manipulator.measurement_point)
+    elif not isinstance(measurement, AbstractMeasurement):
+        raise JaxcalInputError(f"measurement must be a jaxcal.AbstractMeasurement, got {type(measurement).__name__}")
+    check_instrument(manipulator, measurement)
     index = resolve_identified(manipulator, measurement, identified)
     if targets is None:
         if points_per_axis is None:

@@ -61,11 +61,15 @@ def measurements_at(manipulator, true_params, measurement: Measurement, key, act
 
 class ValidationSettings(NamedTuple):
     """The Monte Carlo's settings: std of the simulated geometric errors (``length_error`` m,
-    ``angle_error`` rad; jaxcal's defaults) and the identifications' ``max_iterations``."""
+    ``angle_error`` rad; jaxcal's defaults), the identifications' ``max_iterations``, and
+    ``align``: judge the output errors after each machine's best rigid alignment
+    (:func:`jaxcal.output_errors`), as for an instrument that cannot fix the base frame (a
+    ballbar, a probe reading one coordinate)."""
 
     length_error: float = LENGTH_ERROR
     angle_error: float = ANGLE_ERROR
     max_iterations: int = DEFAULT_MAX_ITERATIONS
+    align: bool = False
 
 
 class PlanMonteCarlo(eqx.Module):
@@ -171,7 +175,8 @@ def validate_plan(
     nominal = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), nominal_parameters_of(manipulator))
     params = jax.tree_util.tree_map(lambda *p: jnp.concatenate(p), nominal, least_squares.params, tsvd.params)
     machines = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, a, a]), true)
-    statistics = jax.device_get(output_error_statistics(manipulator, params, machines, problem.targets, true_batched=True))
+    statistics = jax.device_get(output_error_statistics(
+        manipulator, params, machines, problem.targets, true_batched=True, align=settings.align))
 
     def block(i):
         return jax.tree_util.tree_map(lambda a: np.asarray(a)[i * count:(i + 1) * count], statistics)

@@ -1,0 +1,91 @@
+"""Classes written outside jaxcal: ``path/to/file.py:ClassName`` or ``package.module:ClassName``.
+
+:func:`load_user_class` is how :func:`jaxcal.get_model` and
+:func:`jaxcal.measurements.get_measurement` find a user's manipulator or instrument; every
+failure is a :class:`jaxcal.JaxcalInputError` with one line naming what is wrong.
+"""
+
+import hashlib
+import importlib
+import importlib.util
+import os
+import sys
+
+from ._errors import JaxcalInputError
+from ._model_errors import one_line
+
+
+def load_user_class(name: str, base: type, what: str, example: str) -> type:
+    """The class ``name`` (``path/to/file.py:ClassName`` or ``package.module:ClassName``), a
+    subclass of ``base``; ``what`` (``"model"``, ``"measurement"``) and ``example`` (a file
+    name for the messages, ``"robot.py"``) word the errors."""
+    source, _, class_name = name.rpartition(":")
+    if not source or not class_name.isidentifier():
+        raise JaxcalInputError(
+            f"{what} {name!r}: expected path/to/{example}:ClassName or package.module:ClassName"
+        )
+    is_file = source.endswith(".py") or "/" in source or os.sep in source
+    module = _load_file(source, what) if is_file else _import_module(source, what)
+    cls = getattr(module, class_name, None)
+    if cls is None:
+        found = sorted(
+            k for k, v in vars(module).items() if isinstance(v, type) and issubclass(v, base) and v is not base
+        )
+        kind = "manipulators" if what == "model" else "measurements"
+        hint = f" ({kind} there: {', '.join(found)})" if found else f" (it defines no {kind[:-1]})"
+        raise JaxcalInputError(f"{what} {name!r}: {source} has no class {class_name!r}{hint}")
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        raise JaxcalInputError(f"{what} {name!r}: {class_name} is not a subclass of jaxcal.{base.__name__}")
+    return cls
+
+
+def construct(cls: type, name: str, what: str):
+    """``cls()``, a failure named as ``what`` ``name``'s constructor's."""
+    try:
+        return cls()
+    except Exception as error:
+        raise JaxcalInputError(f"{what} {name!r}: {cls.__name__}() failed: {one_line(error)}") from error
+
+
+def _load_file(path: str, what: str):
+    """The module defined by the Python file ``path``, executed once per version of the file.
+
+    Its folder is on ``sys.path`` only while the file runs (so it can import modules beside
+    it); the module is registered in ``sys.modules`` under a name derived from its absolute
+    path, which dataclasses (and so equinox) need to resolve its annotations.
+    """
+    if not os.path.isfile(path):
+        state = "is a folder, not a Python file" if os.path.isdir(path) else "not found"
+        raise JaxcalInputError(f"{what} file {path!r} {state}")
+    absolute = os.path.abspath(path)
+    stat = os.stat(absolute)
+    digest = hashlib.sha1(absolute.encode()).hexdigest()[:12]
+    module_name = f"jaxcal_user_{what}_{digest}"
+    version = (stat.st_mtime_ns, stat.st_size)
+    cached = sys.modules.get(module_name)
+    if cached is not None and getattr(cached, "__jaxcal_version__", None) == version:
+        return cached
+    spec = importlib.util.spec_from_file_location(module_name, absolute)
+    if spec is None or spec.loader is None:
+        raise JaxcalInputError(f"{what} file {path!r} cannot be loaded as a Python module")
+    module = importlib.util.module_from_spec(spec)
+    module.__jaxcal_version__ = version
+    folder = os.path.dirname(absolute)
+    sys.modules[module_name] = module
+    sys.path.insert(0, folder)
+    try:
+        spec.loader.exec_module(module)
+    except Exception as error:
+        del sys.modules[module_name]
+        raise JaxcalInputError(f"{what} file {path!r} failed to run: {one_line(error)}") from error
+    finally:
+        if folder in sys.path:
+            sys.path.remove(folder)
+    return module
+
+
+def _import_module(module_name: str, what: str):
+    try:
+        return importlib.import_module(module_name)
+    except Exception as error:
+        raise JaxcalInputError(f"{what} module {module_name!r} cannot be imported: {one_line(error)}") from error

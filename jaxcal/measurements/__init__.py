@@ -1,0 +1,14 @@
+"""Built-in instruments beyond the pose (:class:`jaxcal.Measurement`): points and their
+coordinates (:class:`Points`), and a telescoping ballbar's distance (:class:`Ballbar`).
+
+Each is an :class:`jaxcal.AbstractMeasurement`; one whose constants are unknown identifies them
+with the geometry through :class:`jaxcal.Instrumented`. An instrument of your own is a
+subclass of :class:`jaxcal.AbstractMeasurement` (see ``docs/your_own_measurement.md``), loaded
+from its file by :func:`get_measurement` and checked by :func:`jaxcal.testing.check_measurement`.
+"""
+
+from ._ballbar import Ballbar, BallbarParameters
+from ._loading import get_measurement
+from ._points import Points, PointsParameters
+
+__all__ = ["Ballbar", "BallbarParameters", "Points", "PointsParameters", "get_measurement"]
