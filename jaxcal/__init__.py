@@ -65,6 +65,7 @@ from ._kinematics import (
 )
 from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS, AbstractManipulator, tool_point_of
 from ._instrumented import Instrumented, InstrumentedParameters
+from ._contact import touching_actuators
 from ._measurement import AbstractMeasurement, Measurement
 from ._methods import METHODS, ROBUST_MAX_ITERATIONS, RULES, default_grid, make_solver
 from ._parameter_choice import ParameterChoice, RuleCurves, choose_parameter, rule_curves
@@ -214,6 +215,7 @@ __all__ = [
     "tool_point_of",
     "tool_pose",
     "tool_poses",
+    "touching_actuators",
     "unseen_directions",
     "within_output_range",
     "within_stroke",

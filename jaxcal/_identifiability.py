@@ -30,9 +30,10 @@ import equinox as eqx
 import jax
 import numpy as np
 
+from ._contact import touches, touching_actuators
 from ._errors import JaxcalInputError
 from ._jacobian import identification_jacobian
-from ._kinematics import inverse_kinematics, sample_tasks
+from ._kinematics import inverse_kinematics, sample_tasks, within_stroke
 from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._measurement import AbstractMeasurement, Measurement
 from ._parameters import parameter_indices, parameter_names
@@ -281,8 +282,18 @@ def _six_dof_jacobian(manipulator: AbstractManipulator, n_poses: int, seed: int,
 
 @functools.lru_cache(maxsize=32)
 def _instrument_jacobian(manipulator, instrument, n_poses: int, seed: int, generic: bool):
-    """As :func:`_six_dof_jacobian`, for an instrument other than the pose."""
+    """As :func:`_six_dof_jacobian`, for an instrument other than the pose; for a contact, at
+    the poses nearest the random ones where the machine touches (those it reaches)."""
     params, q = _base_set_poses(manipulator, n_poses, seed, generic)
+    if touches(instrument):
+        q, touching = touching_actuators(manipulator, params, instrument, q)
+        touching = np.asarray(touching & within_stroke(manipulator.commanded, q))
+        if touching.sum() == 0:
+            raise JaxcalInputError(
+                f"{manipulator.name} makes the contact {type(instrument).__name__} from none of {n_poses} poses of "
+                "its output range (inside the stroke): no contact campaign of it can be simulated or judged"
+            )
+        q = q[np.flatnonzero(touching)]
     return identification_jacobian(manipulator, params, q, instrument)
 
 

@@ -25,6 +25,7 @@ solution is then the maximum-likelihood one for independent Gaussian noise.
 """
 
 import abc
+from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -68,6 +69,12 @@ class AbstractMeasurement(eqx.Module):
         """The reading (dof,) at the platform pose (6,), m and rad, with the instrument's own
         parameters ``params`` (:meth:`nominal_parameters`' type; None for one that has none).
         A pure JAX function, differentiable in both."""
+
+    #: Whether the instrument is a contact (a fixed point or a plane touched from many poses):
+    #: its readings are zero at every recorded pose, the machine having been driven until it
+    #: touched; simulation and identifiability then use the poses where the machine touches
+    #: (:func:`jaxcal.touching_actuators`), and the design studies refuse it.
+    touches: ClassVar[bool] = False
 
     def nominal_parameters(self):
         """The instrument's own unknowns (an :class:`jaxcal.AbstractParameters`) at their

@@ -15,9 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._arrays import device_array
+from ._contact import touches, touching_actuators
 from ._data import CalibrationData
 from ._jacobian import predict_measurements
-from ._kinematics import inverse_kinematics, sample_tasks
+from ._kinematics import inverse_kinematics, sample_tasks, within_stroke
 from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_units
@@ -61,6 +62,10 @@ def simulate_measurements(
     """``(data, converged)``: simulated :class:`CalibrationData` of the real machine
     ``true_params`` at ``n_poses`` random poses, and whether every pose worked (bool scalar).
 
+    For a contact (:attr:`jaxcal.AbstractMeasurement.touches`), each pose is the one nearest the drawn one where
+    the real machine touches (:func:`jaxcal.touching_actuators`), and the readings are the
+    noise alone.
+
     ``key`` is split into one key for the poses and one for the noise. Jit- and vmap-compatible
     (vmap over ``key`` and ``true_params`` for Monte Carlo). The commands are those the
     nominal inverse kinematics of ``manipulator.commanded`` gives for targets drawn over its
@@ -71,12 +76,15 @@ def simulate_measurements(
     commanded = manipulator.commanded  # for jaxcal.MeasurementFrames: the manipulator it wraps
     tasks = sample_tasks(commanded, pose_key, n_poses)
     ik = inverse_kinematics(commanded, nominal_parameters_of(commanded), tasks)
-    measured, fk_ok = predict_measurements(manipulator, true_params, ik.actuators, measurement)
+    actuators, ok = ik.actuators, ik.converged & ik.within_stroke
+    if touches(measurement):  # the real machine driven from there until it touches
+        actuators, touching = touching_actuators(manipulator, true_params, measurement, actuators)
+        ok = ik.converged & touching & within_stroke(commanded, actuators)
+    measured, fk_ok = predict_measurements(manipulator, true_params, actuators, measurement)
     if noise:
         std = measurement.standard_deviations
         measured = measured + std * jax.random.normal(noise_key, measured.shape, dtype=measured.dtype)
-    converged = jnp.all(ik.converged & ik.within_stroke & fk_ok)
-    return CalibrationData(ik.actuators, measured), converged
+    return CalibrationData(actuators, measured), jnp.all(ok & fk_ok)
 
 
 def plant_blunders(data: CalibrationData, key, count: int, size: float = 1e-3):

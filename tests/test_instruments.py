@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import jaxcal
-from jaxcal.measurements import Ballbar, Points
+from jaxcal.measurements import Ballbar, FixedPoint, Plane, Points
 
 
 def _rotation(alpha, beta, gamma):
@@ -75,6 +75,9 @@ def test_the_pose_measurement_is_an_instrument_without_parameters():
         (lambda: Points((0.0, 0.0, np.nan)), "point 1 must be 3 finite numbers"),
         (lambda: Ballbar((0.0, 0.0, 0.1), (0.0, 0.0, 0.0), unknown=("length",)), "unknown must be a tuple of distinct names"),
         (lambda: Ballbar((0.0, 0.0), (0.0, 0.0, 0.0)), "base_pivot must be 3 finite numbers"),
+        (lambda: Plane((0.0, 0.0, 0.0), 0.5, (0.0, 0.0, 0.1)), "normal must be a non-zero vector"),
+        (lambda: Plane((0.0, 0.0, 1.0), float("nan"), (0.0, 0.0, 0.1)), "offset must be a finite number"),
+        (lambda: FixedPoint((0.0, 0.0, 0.1), (0.0, 0.0, 0.5), unknown=("tip",)), "FixedPoint: unknown must be a tuple"),
         (lambda: jaxcal.Instrumented(jaxcal.ThreePRS(), Points((0.0, 0.0, -0.1))), "has no parameters of its own"),
         (lambda: jaxcal.Instrumented(jaxcal.ThreePRS(), "probe"), "must be a jaxcal.AbstractMeasurement"),
     ],
@@ -117,6 +120,19 @@ def test_the_instruments_jacobian_columns_match_central_differences():
     np.testing.assert_allclose(jac[:, 0, -1], 1.0, atol=1e-12)
 
 
+def _centre_point(robot):
+    """Where the measurement point is at the middle of the output range, base frame (m)."""
+    params = robot.nominal_parameters()
+    pose = np.asarray(robot.platform_pose(robot.home_configuration(), params))
+    return tuple(pose[:3] + _rotation(*pose[3:]) @ np.asarray(robot.measurement_point))
+
+
+def _centre_offset(robot):
+    """The offset of the plane of normal (1, 0, 1) / sqrt(2) through :func:`_centre_point`."""
+    x, _, z = _centre_point(robot)
+    return (x + z) / np.sqrt(2.0)
+
+
 # Exact data, stated as exact (std 1e-9 m): the second stage then keeps every further
 # direction the instrument sees at a generic geometry (the tracker's nominal one hides some).
 CAMPAIGNS = {
@@ -124,6 +140,13 @@ CAMPAIGNS = {
     "hexapod-ballbar": (jaxcal.Hexapod, lambda: Ballbar((0.05, 0.0, 0.3), (0.0, 0.0, 0.1), std=1e-9)),
     # A dial gauge reading the height of the 3-PRS's spindle nose.
     "3prs-height": (jaxcal.ThreePRS, lambda: Points((0.0, 0.0, -0.1), coordinates=("z",), std=1e-9)),
+    # The hexapod's tool point held in a nest (fixed point and tool point unknown).
+    "hexapod-nest": (jaxcal.Hexapod, lambda: FixedPoint((0.0, 0.0, 0.1), _centre_point(jaxcal.Hexapod()), std=1e-9)),
+    # The 3-PRS's spindle nose touching a tilted plate (tilt and offset unknown).
+    # Its weakest identifiable direction has a singular value 1.8e-8 of the largest, which the
+    # normal equations of LS square to the rounding level: LS's steps never settle, so this
+    # campaign is identified with TSVD (all 27 kept, by GCV).
+    "3prs-plate": (jaxcal.ThreePRS, lambda: Plane((1.0, 0.0, 1.0), _centre_offset(jaxcal.ThreePRS()), (0.0, 0.0, -0.1), std=1e-9)),
     # Three reflectors on the tracker's panel, their places unknown.
     "tracker-reflectors": (
         jaxcal.SolarTracker,
@@ -134,8 +157,9 @@ CAMPAIGNS = {
 
 @pytest.mark.parametrize("campaign", sorted(CAMPAIGNS))
 def test_exact_data_recover_everything_the_instrument_sees(campaign):
-    """With errors on every parameter (0.1 mm, 1 mrad) and exact readings at 80 poses, LS on
-    the instrument's base set converges and the calibrated model predicts the instrument's
+    """With errors on every parameter (0.1 mm, 1 mrad) and exact readings at 80 poses (for a
+    contact, the poses where the real machine touches), LS on the instrument's base set
+    converges and the calibrated model predicts the instrument's
     readings at 40 poses it never saw to 1e-9 m: every direction the instrument sees is
     recovered (what it cannot see, it cannot tell apart from the truth either)."""
     build_robot, build_instrument = CAMPAIGNS[campaign]
@@ -149,7 +173,7 @@ def test_exact_data_recover_everything_the_instrument_sees(campaign):
     assert bool(ok) and bool(ok_unseen)
     problem = jaxcal.CalibrationProblem(model, instrument, data, identified="measured")
     assert len(problem.identified) < len(jaxcal.parameter_names(nominal))  # each instrument loses some
-    result = jaxcal.calibrate(problem, method="ls")
+    result = jaxcal.calibrate(problem, method="tsvd" if campaign == "3prs-plate" else "ls")
     assert bool(result.identification.converged)
     before, _ = jaxcal.predict_measurements(model, nominal, unseen.actuators, instrument)
     after, _ = jaxcal.predict_measurements(model, result.params, unseen.actuators, instrument)
@@ -180,3 +204,52 @@ def test_a_ballbar_campaign_is_planned_like_a_pose_campaign():
     assert float(result.value) >= float(jnp.max(result.start_values)) - 1e-12
     with pytest.raises(jaxcal.JaxcalInputError, match="instrumented for"):
         design.design_problem(model, measurement=Ballbar((0.1, 0.0, 0.3), (0.0, 0.0, 0.1)))
+
+
+@settings(max_examples=25, deadline=None)
+@given(pose=_poses, tilt=st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05)))
+def test_contacts_read_their_gap(pose, tilt):
+    point, centre = np.array([0.02, -0.01, 0.1]), np.array([0.1, 0.2, 0.5])
+    where = np.array(pose[:3]) + _rotation(*pose[3:]) @ point
+    nest = FixedPoint(tuple(point), tuple(centre))
+    np.testing.assert_allclose(nest.measure(jnp.asarray(pose)), where - centre, atol=1e-15)
+    plate = Plane((0.0, 0.0, 2.0), 0.5, tuple(point))
+    np.testing.assert_allclose(plate.measure(jnp.asarray(pose)), [where[2] - 0.5], atol=1e-15)
+    # Tilted by (a, b) along two unit vectors perpendicular to the normal and to each other:
+    # the gap's gradient in the platform position is the tilted normal, a unit vector at the
+    # angle atan(|(a, b)|) from the nominal one, and it still reads n . x - d.
+    tilted = jaxcal.measurements.PlaneParameters(tilt=jnp.asarray(tilt), offset=plate.nominal_parameters().offset)
+    normal = np.asarray(jax.jacfwd(lambda p: plate.read(p, tilted))(jnp.asarray(pose)))[0, :3]
+    np.testing.assert_allclose(np.linalg.norm(normal), 1.0, atol=1e-14)
+    np.testing.assert_allclose(normal[2], 1.0 / np.sqrt(1.0 + tilt[0] ** 2 + tilt[1] ** 2), atol=1e-14)
+    np.testing.assert_allclose(plate.read(jnp.asarray(pose), tilted), [normal @ where - 0.5], atol=1e-14)
+
+
+def test_a_contact_campaign_is_simulated_where_the_machine_touches():
+    robot = jaxcal.Hexapod()
+    nest = FixedPoint((0.0, 0.0, 0.1), _centre_point(robot))
+    model = jaxcal.Instrumented(robot, nest)
+    true = jaxcal.perturb_parameters(model.nominal_parameters(), jax.random.PRNGKey(0))
+    data, ok = jaxcal.simulate_measurements(model, true, nest, jax.random.PRNGKey(1), 20, noise=False)
+    assert bool(ok)
+    np.testing.assert_allclose(data.measured, 0.0, atol=1e-12)
+    commanded = jaxcal.inverse_kinematics(robot, robot.nominal_parameters(), jaxcal.sample_tasks(robot, jax.random.split(jax.random.PRNGKey(1))[0], 20)).actuators
+    assert float(jnp.min(jnp.max(jnp.abs(data.actuators - commanded), axis=1))) > 1e-4  # moved to touch
+    # The nominal model does not touch at the real machine's contact commands.
+    nominal_gap, _ = jaxcal.predict_measurements(model, model.nominal_parameters(), data.actuators, nest)
+    assert float(jnp.max(jnp.abs(nominal_gap))) > 1e-5
+    from jaxcal import design
+
+    with pytest.raises(jaxcal.JaxcalInputError, match="no plan of poses to design"):
+        design.design_problem(model, measurement=nest)
+    # Two actuators cannot move a point held in three directions: the nominal tracker touches
+    # only at the one pose the nest was placed at, so at most its 3 rows are independent, and
+    # a real tracker (or the generic geometry) misses it altogether.
+    tracker = jaxcal.SolarTracker()
+    held = FixedPoint((0.0, 0.0, 0.4), _centre_point(tracker))
+    instrumented = jaxcal.Instrumented(tracker, held)
+    assert len(jaxcal.base_parameter_indices(instrumented, held)) <= 3
+    real = jaxcal.perturb_parameters(instrumented.nominal_parameters(), jax.random.PRNGKey(2))
+    assert not bool(jaxcal.simulate_measurements(instrumented, real, held, jax.random.PRNGKey(3), 10)[1])
+    with pytest.raises(jaxcal.JaxcalInputError, match="makes the contact FixedPoint from none of 50 poses"):
+        jaxcal.generic_base_indices(instrumented, held, ())

@@ -45,6 +45,7 @@ import numpy as np
 
 from .._arrays import device_array
 from .._config import require_float64
+from .._contact import touches
 from .._errors import JaxcalInputError
 from .._identifiability import resolve_identified
 from .._jacobian import identification_jacobian
@@ -208,6 +209,11 @@ def design_problem(
     elif not isinstance(measurement, AbstractMeasurement):
         raise JaxcalInputError(f"measurement must be a jaxcal.AbstractMeasurement, got {type(measurement).__name__}")
     check_instrument(manipulator, measurement)
+    if touches(measurement):
+        raise JaxcalInputError(
+            f"{type(measurement).__name__} is a contact: its poses are wherever the machine touches, so there is "
+            "no plan of poses to design (simulate a contact campaign with jaxcal.simulate_measurements)"
+        )
     index = resolve_identified(manipulator, measurement, identified)
     if targets is None:
         if points_per_axis is None:

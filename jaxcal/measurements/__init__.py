@@ -1,5 +1,7 @@
 """Built-in instruments beyond the pose (:class:`jaxcal.Measurement`): points and their
-coordinates (:class:`Points`), and a telescoping ballbar's distance (:class:`Ballbar`).
+coordinates (:class:`Points`), a telescoping ballbar's distance (:class:`Ballbar`), and
+contacts, a platform point held at a fixed point (:class:`FixedPoint`) or on a plane
+(:class:`Plane`) from many poses.
 
 Each is an :class:`jaxcal.AbstractMeasurement`; one whose constants are unknown identifies them
 with the geometry through :class:`jaxcal.Instrumented`. An instrument of your own is a
@@ -8,7 +10,18 @@ from its file by :func:`get_measurement` and checked by :func:`jaxcal.testing.ch
 """
 
 from ._ballbar import Ballbar, BallbarParameters
+from ._contacts import FixedPoint, FixedPointParameters, Plane, PlaneParameters
 from ._loading import get_measurement
 from ._points import Points, PointsParameters
 
-__all__ = ["Ballbar", "BallbarParameters", "Points", "PointsParameters", "get_measurement"]
+__all__ = [
+    "Ballbar",
+    "BallbarParameters",
+    "FixedPoint",
+    "FixedPointParameters",
+    "Plane",
+    "PlaneParameters",
+    "Points",
+    "PointsParameters",
+    "get_measurement",
+]

@@ -31,7 +31,7 @@ from .._measurement import AbstractMeasurement
 from .._parameters import AbstractParameters
 from .._rotation import rotation_from_angles
 from .._small_linalg import small_dot, small_matmul
-from ._common import check_std, check_unknown, check_vector
+from ._common import check_std, check_vector, chosen_unknowns
 
 _XYZ = ("x", "y", "z")
 _UNKNOWNS = ("base_pivot", "platform_pivot", "length_offset")
@@ -75,9 +75,7 @@ class Ballbar(AbstractMeasurement):
         self.platform_pivot = check_vector("platform_pivot", platform_pivot)
         check_std("std", std)
         self.std = float(std)
-        unknown = tuple(unknown) if not isinstance(unknown, str) else (unknown,)
-        check_unknown(Ballbar, unknown, _UNKNOWNS)
-        self.unknown = tuple(u for u in _UNKNOWNS if u in unknown)
+        self.unknown = chosen_unknowns(Ballbar, unknown, _UNKNOWNS)
 
     @property
     def standard_deviations(self):

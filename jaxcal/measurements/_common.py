@@ -26,3 +26,11 @@ def check_unknown(cls, unknown: tuple, allowed: tuple) -> None:
         raise JaxcalInputError(
             f"{cls.__name__}: unknown must be a tuple of distinct names among {allowed}, got {unknown!r}"
         )
+
+
+def chosen_unknowns(cls, unknown, allowed: tuple) -> tuple:
+    """The names of ``unknown`` (one name or a tuple of them), checked against ``allowed`` and
+    in its order."""
+    unknown = (unknown,) if isinstance(unknown, str) else tuple(unknown)
+    check_unknown(cls, unknown, allowed)
+    return tuple(u for u in allowed if u in unknown)
