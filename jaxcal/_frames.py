@@ -343,8 +343,16 @@ class MeasurementSetup(NamedTuple):
 def measurement_setup(file, manipulator: AbstractManipulator, position_std=None, orientation_std=None) -> MeasurementSetup:
     """The :class:`MeasurementSetup` of a :class:`jaxcal.MeasurementFile` for ``manipulator``:
     its ``# frame:``, ``# measurement_point_m:`` (numbers, or ``unknown``) and
-    ``# measurement_point_std_m:``; noise std as :meth:`jaxcal.MeasurementFile.measurement`."""
+    ``# measurement_point_std_m:``; noise std as :meth:`jaxcal.MeasurementFile.measurement`.
+    A file that declares an instrument with unknowns of its own (``# measurement:``) is
+    identified with it: the manipulator is then :class:`jaxcal.Instrumented`."""
     measurement = file.measurement(manipulator, position_std, orientation_std)
+    if getattr(file, "instrument", None) is not None:
+        from ._instrumented import Instrumented
+
+        if measurement.nominal_parameters() is not None:
+            manipulator = Instrumented(manipulator, measurement)
+        return MeasurementSetup(manipulator, measurement, nominal_parameters_of(manipulator), None)
     frame, point, point_std = file.frames(manipulator)
     identify_target = point is None or point_std is not None
     if frame == "base" and not identify_target:

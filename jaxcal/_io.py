@@ -21,6 +21,9 @@ Measurement CSV (one pose per row)::
 - The measured DOF follow from the pose columns present: x, y, z (3-DOF); plus alpha, beta
   (5-DOF); plus gamma (6-DOF). Angles: R = Rx(alpha) Ry(beta) Rz(gamma).
 - Comma-separated, UTF-8 (a byte-order mark, as spreadsheets write, is accepted).
+- An instrument other than the pose is declared in a ``# measurement:`` line instead of the
+  pose lines (:func:`jaxcal.measurements.parse_measurement`); the columns are then its
+  components, with units as above by each component's unit.
 
 Targets CSV: one column per task coordinate of the model, with units as above.
 
@@ -74,6 +77,12 @@ MEASUREMENT_FORMAT = """Measurement CSV (one pose per row):
 - The measured DOF follow from the pose columns present: x, y, z (3-DOF); plus alpha, beta
   (5-DOF); plus gamma (6-DOF). Angles: R = Rx(alpha) Ry(beta) Rz(gamma).
 - Comma-separated, UTF-8 (a byte-order mark, as spreadsheets write, is accepted).
+- An instrument other than the pose (a ballbar, a probe, reflectors, a contact, one of your
+  own) is declared in a '# measurement:' line instead of the pose lines, as
+  Name(keyword=value, ...) in m and rad (Ballbar, FixedPoint, Plane, Points, or
+  path/to/instrument.py:ClassName(...)), e.g.
+  '# measurement: Points(points=((0, 0, -0.1),), coordinates=('z',), std=1e-6)'; its columns
+  are then the instrument's components (here 'z'), beside the actuators and 'weight'.
 - Frames: '# frame: base' (the default) says the poses are in the manipulator's base frame;
   '# frame: instrument' that they are in the instrument's own frame (a laser tracker's), whose
   transform to the base frame is identified with the geometry. '# measurement_point_m:
@@ -320,14 +329,15 @@ def _parse_csv(path: str) -> _CsvTable:
     return _CsvTable(metadata, header_line, columns, rows[1:])
 
 
-def _unit_scales(path: str, columns) -> list:
-    """SI conversion factor of each column (angles: rad/deg, weight: none, else m/mm)."""
+def _unit_scales(path: str, columns, kinds=None) -> list:
+    """SI conversion factor of each column (angles: rad/deg, weight: none, else m/mm);
+    ``kinds`` (name: ``"m"`` or ``"rad"``), where given, says which columns are angles."""
     scales = []
     for name, unit in columns:
-        if name in ("alpha", "beta", "gamma"):
-            table = _ANGLE_UNITS
-        elif name == "weight":
+        if name == "weight":
             table = {}
+        elif (kinds.get(name) == "rad") if kinds is not None else name in ("alpha", "beta", "gamma"):
+            table = _ANGLE_UNITS
         else:
             table = _LENGTH_UNITS
         if unit is None:
@@ -376,6 +386,8 @@ class MeasurementFile(NamedTuple):
     - `dof`: 6, 5 or 3, from the pose columns.
     - `metadata`: the ``# key: value`` comment lines.
     - `lines`: (N,) the file's line number of each pose.
+    - `instrument`: the instrument its ``# measurement:`` line declares (an
+      :class:`jaxcal.AbstractMeasurement`), or None for a pose measurement.
     """
 
     path: str
@@ -383,11 +395,21 @@ class MeasurementFile(NamedTuple):
     dof: int
     metadata: dict
     lines: tuple
+    instrument: object = None
 
-    def measurement(self, manipulator, position_std=None, orientation_std=None) -> Measurement:
-        """The measurement model of the file: its DOF, its ``# measurement_point_m:`` (or the
-        model's measurement point) and noise std (``# position_std_m:``,
-        ``# orientation_std_rad:``, or the defaults), each overridden when given."""
+    def measurement(self, manipulator, position_std=None, orientation_std=None):
+        """The measurement model of the file: its declared instrument; or, for a pose file, a
+        :class:`jaxcal.Measurement` of its DOF, its ``# measurement_point_m:`` (or the model's
+        measurement point) and noise std (``# position_std_m:``, ``# orientation_std_rad:``,
+        or the defaults), each overridden when given."""
+        if self.instrument is not None:
+            given = [n for n, v in (("position_std", position_std), ("orientation_std", orientation_std)) if v is not None]
+            if given:
+                raise JaxcalInputError(
+                    f"{self.path}: {given[0]} applies to pose measurements; the std of the file's instrument is in "
+                    "its '# measurement:' line"
+                )
+            return self.instrument
 
         def number(key, given, default):
             if given is not None:
@@ -486,24 +508,90 @@ def _other_models_columns(path, manipulator, names):
             )
 
 
-def read_measurements(path: str, manipulator) -> MeasurementFile:
-    """Read and validate a measurement CSV for ``manipulator`` (see the module docstring)."""
+#: Header lines of a pose file that a file declaring an instrument must not have: its own
+#: line states its points and std.
+_POSE_ONLY_KEYS = ("measurement_point_m", "measurement_point_std_m", "position_std_m", "orientation_std_rad")
+
+
+def _declared_instrument(path: str, metadata: dict, given):
+    """The instrument of a file's ``# measurement:`` line, or ``given`` where it has none; a
+    file whose line disagrees with ``given`` is refused, as are pose-file lines beside it."""
+    from .measurements import parse_measurement
+
+    text = metadata.get("measurement")
+    declared = None if text is None else parse_measurement(text, f"{path}: '# measurement:'")
+    if declared is not None and given is not None and declared != given:
+        raise JaxcalInputError(
+            f"{path}: the file's '# measurement:' line declares {text}, not the instrument given "
+            f"({type(given).__name__}); leave the instrument to the file, or give the one it declares"
+        )
+    instrument = declared if declared is not None else given
+    if instrument is None:
+        return None
+    clash = [k for k in _POSE_ONLY_KEYS if k in metadata] + (
+        ["frame"] if metadata.get("frame", "base").strip() != "base" else []
+    )
+    if clash:
+        raise JaxcalInputError(
+            f"{path}: '# {clash[0]}:' is a pose measurement's; a file of instrument {type(instrument).__name__} states "
+            "its points and std in its '# measurement:' line and is measured in the base frame"
+        )
+    return instrument
+
+
+def _component_columns(path, table, manipulator, names, instrument) -> tuple:
+    """The measured columns of a file: those of its instrument (all of them), or a pose
+    measurement's (one of :data:`_DOF_BY_COMPONENTS`)."""
+    actuator_names = list(manipulator.actuator_names)
+    if instrument is not None:
+        expected = list(instrument.component_names)
+        where = f"the declared measurement {type(instrument).__name__}"
+        unknown = [n for n in names if n not in set(actuator_names) | set(expected) | {"weight"}]
+        missing = [n for n in expected if n not in names]
+        if unknown or missing:
+            found = f"unknown column {unknown[0]!r}" if unknown else f"missing {missing}"
+            raise JaxcalInputError(
+                f"{path}: the columns (line {table.header_line}) do not match {where}: {found}; expected the "
+                f"actuator columns {actuator_names}, its components {expected} and optionally 'weight'"
+            )
+        return tuple(expected)
+    known = set(actuator_names) | set(POSE_COMPONENT_NAMES) | {"weight"}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise JaxcalInputError(
+            f"{path}: unknown column {unknown[0]!r} (line {table.header_line}); expected the actuator "
+            f"columns {actuator_names}, pose components {list(POSE_COMPONENT_NAMES)} and optionally 'weight' "
+            "(or a '# measurement:' line declaring the instrument whose columns they are)"
+        )
+    components = tuple(c for c in POSE_COMPONENT_NAMES if c in names)
+    if components not in _DOF_BY_COMPONENTS:
+        raise JaxcalInputError(
+            f"{path}: pose columns {list(components)} are no measurement jaxcal knows; use "
+            "x,y,z (3-DOF), x,y,z,alpha,beta (5-DOF) or x,y,z,alpha,beta,gamma (6-DOF), or declare the "
+            "instrument in a '# measurement:' line (a probe reading z: Points(points=((0, 0, -0.1),), "
+            "coordinates=('z',)))"
+        )
+    return components
+
+
+def read_measurements(path: str, manipulator, measurement=None) -> MeasurementFile:
+    """Read and validate a measurement CSV for ``manipulator`` (see the module docstring).
+
+    ``measurement``, an instrument (:class:`jaxcal.AbstractMeasurement` other than the pose),
+    gives the file's columns where its header has no ``# measurement:`` line; where it has
+    one, the two must agree."""
     table = _parse_csv(path)
     metadata, columns, data_rows = table.metadata, table.columns, table.rows
     if "model" in metadata and metadata["model"] != manipulator.name:
         raise JaxcalInputError(
             f"{path}: the file is for model {metadata['model']!r} (its '# model:' line), not {manipulator.name!r}"
         )
+    if isinstance(measurement, Measurement):
+        measurement = None  # the pose: the columns say which
+    instrument = _declared_instrument(path, metadata, measurement)
     names = [n for n, _ in columns]
     actuator_names = list(manipulator.actuator_names)
     _other_models_columns(path, manipulator, names)
-    known = set(actuator_names) | set(POSE_COMPONENT_NAMES) | {"weight"}
-    unknown = [n for n in names if n not in known]
-    if unknown:
-        raise JaxcalInputError(
-            f"{path}: unknown column {unknown[0]!r} (line {table.header_line}); expected the actuator "
-            f"columns {actuator_names}, pose components {list(POSE_COMPONENT_NAMES)} and optionally 'weight'"
-        )
     missing = [n for n in actuator_names if n not in names]
     if missing:
         present = [n for n in names if n.startswith("q")]
@@ -511,13 +599,9 @@ def read_measurements(path: str, manipulator) -> MeasurementFile:
             f"{path}: model {manipulator.name!r} has {len(actuator_names)} actuator columns "
             f"{actuator_names}; missing {missing}" + (f" (found {present})" if present else "")
         )
-    components = tuple(c for c in POSE_COMPONENT_NAMES if c in names)
-    if components not in _DOF_BY_COMPONENTS:
-        raise JaxcalInputError(
-            f"{path}: pose columns {list(components)} are no measurement jaxcal knows; use "
-            "x,y,z (3-DOF), x,y,z,alpha,beta (5-DOF) or x,y,z,alpha,beta,gamma (6-DOF)"
-        )
-    values = _numeric_rows(path, columns, data_rows, _unit_scales(path, columns))
+    components = _component_columns(path, table, manipulator, names, instrument)
+    kinds = None if instrument is None else dict(zip(instrument.component_names, instrument.component_units))
+    values = _numeric_rows(path, columns, data_rows, _unit_scales(path, columns, kinds))
     seen = {}
     for r, row in enumerate(values, start=1):
         key = row.tobytes()
@@ -541,7 +625,8 @@ def read_measurements(path: str, manipulator) -> MeasurementFile:
     _frame_header(path, metadata, manipulator)  # refused now, not after a computation
     measured = values[:, [names.index(n) for n in components]]
     data = CalibrationData(actuators, measured, weights)
-    return MeasurementFile(path, data, _DOF_BY_COMPONENTS[components], metadata, tuple(line for line, _ in data_rows))
+    dof = _DOF_BY_COMPONENTS[components] if instrument is None else instrument.dof
+    return MeasurementFile(path, data, dof, metadata, tuple(line for line, _ in data_rows), instrument)
 
 
 def read_targets(path: str, manipulator) -> np.ndarray:
@@ -563,19 +648,25 @@ def read_targets(path: str, manipulator) -> np.ndarray:
 # Output formats.
 
 
-def measurement_csv(manipulator, measurement, data: CalibrationData, extra_metadata=None) -> str:
+def measurement_csv(manipulator, measurement, data: CalibrationData, extra_metadata=None, measurement_name=None) -> str:
     """Text of a measurement CSV (SI units) of ``data``; ``extra_metadata`` may set
-    ``"frame"`` and ``"measurement_point_m"`` (e.g. ``"unknown"``), written in their places."""
+    ``"frame"`` and ``"measurement_point_m"`` (e.g. ``"unknown"``), written in their places.
+    An instrument other than the pose is declared in a ``# measurement:`` line
+    (:func:`jaxcal.measurements.measurement_text`; ``measurement_name`` is the
+    ``path/to/instrument.py:ClassName`` of one of the user's own)."""
     out = io.StringIO()
     out.write("# jaxcal measurements (SI units: m, rad; R = Rx(alpha) Ry(beta) Rz(gamma))\n")
     out.write(f"# model: {manipulator.name}\n")
     extra_metadata = dict(extra_metadata or {})
-    point = extra_metadata.pop("measurement_point_m", ", ".join(repr(float(v)) for v in measurement.tool_point))
-    if "frame" in extra_metadata:
-        out.write(f"# frame: {extra_metadata.pop('frame')}\n")
-    out.write(f"# measurement_point_m: {point}\n")
-    out.write(f"# position_std_m: {measurement.position_std!r}\n")
-    out.write(f"# orientation_std_rad: {measurement.orientation_std!r}\n")
+    if isinstance(measurement, Measurement):
+        point = extra_metadata.pop("measurement_point_m", ", ".join(repr(float(v)) for v in measurement.tool_point))
+        if "frame" in extra_metadata:
+            out.write(f"# frame: {extra_metadata.pop('frame')}\n")
+        out.write(f"# measurement_point_m: {point}\n")
+        out.write(f"# position_std_m: {measurement.position_std!r}\n")
+        out.write(f"# orientation_std_rad: {measurement.orientation_std!r}\n")
+    else:
+        out.write(f"# measurement: {measurement_text(measurement, measurement_name)}\n")
     for key, value in (extra_metadata or {}).items():
         out.write(f"# {key}: {value}\n")
     header = [f"{n}[m]" for n in manipulator.actuator_names]
@@ -586,9 +677,11 @@ def measurement_csv(manipulator, measurement, data: CalibrationData, extra_metad
     return out.getvalue()
 
 
-def write_measurements(path, manipulator, measurement, data: CalibrationData, extra_metadata=None, force=False):
-    """Write ``data`` as a measurement CSV (see the module docstring)."""
-    write_atomic(path, measurement_csv(manipulator, measurement, data, extra_metadata), force)
+def write_measurements(
+    path, manipulator, measurement, data: CalibrationData, extra_metadata=None, force=False, measurement_name=None
+):
+    """Write ``data`` as a measurement CSV (see the module docstring and :func:`measurement_csv`)."""
+    write_atomic(path, measurement_csv(manipulator, measurement, data, extra_metadata, measurement_name), force)
 
 
 def parameters_payload(manipulator, params, **extra) -> dict:
@@ -596,9 +689,12 @@ def parameters_payload(manipulator, params, **extra) -> dict:
     :class:`jaxcal.FramedParameters`, the geometry under ``"parameters"`` and the frames
     under ``"measurement_frames"``."""
     from ._frames import FramedParameters, frame_values
+    from ._instrumented import InstrumentedParameters
 
     if isinstance(params, FramedParameters):
         return parameters_payload(manipulator, params.geometry, measurement_frames=frame_values(params), **extra)
+    if isinstance(params, InstrumentedParameters):
+        return parameters_payload(manipulator, params.geometry, instrument_parameters=_instrument_values(params), **extra)
     return {
         "model": manipulator.name,
         "parameters": parameters_as_dict(params),
@@ -825,6 +921,7 @@ def _outliers_payload(problem, identification, lines) -> tuple:
         "down_weighted_poses": int(np.sum((np.asarray(problem.data.row_weights) > 0) & (report.weights < 1.0 - 1e-9))),
     }
     components = problem.measurement.component_names
+    lengths = np.asarray([unit == "m" for unit in problem.measurement.component_units])
     outliers = []
     for k in report.outliers:
         residual = report.residuals[k]
@@ -833,11 +930,12 @@ def _outliers_payload(problem, identification, lines) -> tuple:
             "row": k + 1,
             "weight": float(report.weights[k]),
             "standardised_residual": float(report.standardised_residuals[k]),
-            "position_residual_um": float(np.linalg.norm(residual[:3]) * 1e6),
-            "orientation_residual_urad": float(np.linalg.norm(residual[3:]) * 1e6) if residual.size > 3 else None,
+            # The lengths' and the angles' parts (for a pose: position and orientation).
+            "position_residual_um": float(np.linalg.norm(residual[lengths]) * 1e6) if lengths.any() else None,
+            "orientation_residual_urad": float(np.linalg.norm(residual[~lengths]) * 1e6) if (~lengths).any() else None,
             "residual": {
-                f"{name}_{'um' if i < 3 else 'urad'}": float(value * 1e6)
-                for i, (name, value) in enumerate(zip(components, residual))
+                f"{name}_{'um' if length else 'urad'}": float(value * 1e6)
+                for name, length, value in zip(components, lengths, residual)
             },
         }
         outliers.append(entry)
@@ -928,9 +1026,28 @@ def result_payload(problem, calibration, uncertainty, lines=None, **sources) -> 
     if frames is not None:
         payload["measurement_frames"] = frames
         params = params.geometry  # in the base frame: what evaluate, compensate and export read
+    from ._instrumented import InstrumentedParameters
+
+    if isinstance(params, InstrumentedParameters):  # the instrument's own, apart from the geometry
+        payload["instrument_parameters"] = _instrument_values(params)
+        params = params.geometry
     key = "identified_parameters" if diagnostics["converged"] else "best_iterate_parameters"
     payload[key] = parameters_as_dict(params)
     return payload
+
+
+def _instrument_values(params) -> dict:
+    """The instrument's own parameters of an :class:`jaxcal.InstrumentedParameters` by name
+    (SI units), with their units."""
+    own = params.instrument
+    return {"values": parameters_as_dict(own), "units": dict(zip(parameter_names(own), parameter_units(own)))}
+
+
+def measurement_text(measurement, name=None) -> str:
+    """The ``# measurement:`` line of an instrument (:func:`jaxcal.measurements.measurement_text`)."""
+    from .measurements import measurement_text as text
+
+    return text(measurement, name)
 
 
 def _frames_payload(problem, params):

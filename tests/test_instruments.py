@@ -55,6 +55,16 @@ def test_a_ballbar_reads_the_pivot_distance_plus_its_zero_error(pose, offset):
     known = Ballbar(tuple(base), tuple(platform), unknown=())
     assert known.nominal_parameters() is None
     np.testing.assert_allclose(known.measure(jnp.asarray(pose)), [expected], atol=1e-15)
+    # Three set-ups, the platform's cup left in place and the base's moved: each reading is
+    # that set-up's distance, with the bar's one zero error.
+    bases = (tuple(base), tuple(base + [0.2, 0.0, 0.0]), tuple(base + [0.0, 0.2, 0.0]))
+    setups = Ballbar(bases, tuple(platform))
+    assert setups.component_names == ("distance_1", "distance_2", "distance_3")
+    where = np.array(pose[:3]) + _rotation(*pose[3:]) @ platform
+    distances = [np.linalg.norm(where - np.asarray(b)) for b in bases]
+    own = setups.nominal_parameters()
+    shifted = jaxcal.measurements.BallbarParameters(own.base_pivot, own.platform_pivot, jnp.asarray(offset))
+    np.testing.assert_allclose(setups.read(jnp.asarray(pose), shifted), np.add(distances, offset), atol=1e-15)
 
 
 def test_the_pose_measurement_is_an_instrument_without_parameters():
@@ -75,6 +85,8 @@ def test_the_pose_measurement_is_an_instrument_without_parameters():
         (lambda: Points((0.0, 0.0, np.nan)), "point 1 must be 3 finite numbers"),
         (lambda: Ballbar((0.0, 0.0, 0.1), (0.0, 0.0, 0.0), unknown=("length",)), "unknown must be a tuple of distinct names"),
         (lambda: Ballbar((0.0, 0.0), (0.0, 0.0, 0.0)), "base_pivot must be 3 finite numbers"),
+        (lambda: Ballbar(((0.0, 0.0, 0.0), (0.1, 0.0, 0.0)), ((0.0, 0.0, 0.1),) * 3), "2 base pivots and 3 platform pivots"),
+        (lambda: Ballbar(((0.0, 0.0, 0.0), (0.1, 0.0)), (0.0, 0.0, 0.1)), "base_pivot 2 must be 3 finite numbers"),
         (lambda: Plane((0.0, 0.0, 0.0), 0.5, (0.0, 0.0, 0.1)), "normal must be a non-zero vector"),
         (lambda: Plane((0.0, 0.0, 1.0), float("nan"), (0.0, 0.0, 0.1)), "offset must be a finite number"),
         (lambda: FixedPoint((0.0, 0.0, 0.1), (0.0, 0.0, 0.5), unknown=("tip",)), "FixedPoint: unknown must be a tuple"),
@@ -138,6 +150,11 @@ def _centre_offset(robot):
 CAMPAIGNS = {
     # A ballbar on the hexapod, its pivots and zero error unknown.
     "hexapod-ballbar": (jaxcal.Hexapod, lambda: Ballbar((0.05, 0.0, 0.3), (0.0, 0.0, 0.1), std=1e-9)),
+    # The same bar in three set-ups, its base cup moved between them.
+    "hexapod-ballbar-setups": (
+        jaxcal.Hexapod,
+        lambda: Ballbar(((0.05, 0.0, 0.3), (0.25, 0.0, 0.3), (0.05, 0.2, 0.3)), (0.0, 0.0, 0.1), std=1e-9),
+    ),
     # A dial gauge reading the height of the 3-PRS's spindle nose.
     "3prs-height": (jaxcal.ThreePRS, lambda: Points((0.0, 0.0, -0.1), coordinates=("z",), std=1e-9)),
     # The hexapod's tool point held in a nest (fixed point and tool point unknown).
@@ -253,3 +270,23 @@ def test_a_contact_campaign_is_simulated_where_the_machine_touches():
     assert not bool(jaxcal.simulate_measurements(instrumented, real, held, jax.random.PRNGKey(3), 10)[1])
     with pytest.raises(jaxcal.JaxcalInputError, match="makes the contact FixedPoint from none of 50 poses"):
         jaxcal.generic_base_indices(instrumented, held, ())
+
+
+def test_a_batch_of_ballbar_campaigns_equals_one_campaign_at_a_time():
+    """The study's machinery (problem_batch, identify_batch) takes an instrument as it takes
+    the pose: a vmapped batch of three machines equals a Python loop over them."""
+    bar = Ballbar((0.05, 0.0, 0.3), (0.0, 0.0, 0.1))
+    model = jaxcal.Instrumented(jaxcal.Hexapod(), bar)
+    keys = jax.random.split(jax.random.PRNGKey(5), 3)
+    trues = jax.vmap(lambda k: jaxcal.perturb_parameters(model.nominal_parameters(), k))(keys)
+    data, ok = jax.vmap(lambda t, k: jaxcal.simulate_measurements(model, t, bar, k, 60))(trues, keys)
+    assert bool(jnp.all(ok))
+    problems = jaxcal.problem_batch(model, bar, data, second_stage=())
+    ranks = jnp.full(3, 30)
+    batch = jaxcal.identify_batch(problems, jaxcal.TruncatedSVD(ranks))
+    for b in range(3):
+        one = jax.tree_util.tree_map(lambda a: a[b], data)
+        alone = jaxcal.identify(jaxcal.CalibrationProblem(model, bar, one, second_stage=()), jaxcal.TruncatedSVD(30))
+        assert bool(batch.converged[b]) == bool(alone.converged)
+        np.testing.assert_allclose(jaxcal.flatten_parameters(jax.tree_util.tree_map(lambda a: a[b], batch.params))[0],
+                                   jaxcal.flatten_parameters(alone.params)[0], atol=1e-12)

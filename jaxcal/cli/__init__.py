@@ -33,7 +33,7 @@ import warnings
 from .._errors import IdentificationError, JaxcalInputError
 from .._model_errors import describe_model_error, loaded_model_files
 from . import _calibration_commands, _design_commands, _model_commands, _study_commands
-from ._common import ComputationFailed
+from ._common import MEASUREMENT_HELP, ComputationFailed
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 70, 130, 141
 
@@ -92,10 +92,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--q", required=True, help="actuator inputs in m, comma separated")
     p = command("identifiability", "numerical rank and base parameter set of the complete model")
     model_option(p)
-    p.add_argument("--dof", type=int, choices=(6, 5, 3), default=6, help="measured DOF (6)")
+    p.add_argument("--dof", type=int, choices=(6, 5, 3), help="measured DOF (6)")
     p.add_argument("--poses", type=int, default=50, help="number of random poses (50)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed for the poses (0)")
     p.add_argument("--rtol", type=float, default=1e-8, help="relative singular-value tolerance (1e-8)")
+    p.add_argument("--measurement", help=MEASUREMENT_HELP + " (instead of --dof): its unknowns identified with the geometry")
     frame_options(p, "identify")
     p = command("simulate", "simulate measurements of a real machine (nominal + random errors)")
     model_option(p)
@@ -113,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--blunders", type=int, default=0,
                    help="rows whose measured position jumps by --blunder-size in a random direction (0)")
     p.add_argument("--blunder-size", type=float, default=1e-3, help="size of a blunder, m (1e-3)")
+    p.add_argument("--measurement", help=MEASUREMENT_HELP + "; written in the file's '# measurement:' line, its "
+                   "unknowns drawn with the geometry's errors and recorded in --truth")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
 
     p = command(
@@ -140,6 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "\"kinds\": {...}, \"parameters\": {...}}")
     p.add_argument("--max-iterations", type=int,
                    help=f"({DEFAULT_MAX_ITERATIONS}; with --robust {ROBUST_MAX_ITERATIONS})")
+    p.add_argument("--measurement", help=MEASUREMENT_HELP + "; for a file without a '# measurement:' line (one "
+                   "that has it must agree)")
     p.add_argument("--position-std", type=float, help="noise std for weighting, m (file or 5e-6)")
     p.add_argument("--orientation-std", type=float, help="noise std, rad (file or 2e-5)")
     p.add_argument("--out", required=True, help="result JSON to write")

@@ -7,7 +7,7 @@ from .._errors import JaxcalInputError
 from .._manipulator import nominal_parameters_of, tool_point_of
 from .._simulation import keys_from_seed
 from .._stages import held_names
-from ._common import ComputationFailed, emit, error_line, model, task_error_line
+from ._common import ComputationFailed, describe, emit, error_line, instrument, model, task_error_line
 
 
 def check_simulation_options(args) -> None:
@@ -83,6 +83,42 @@ def simulate(args) -> None:
                      metadata=metadata, clean=clean)
 
 
+def user_instrument_name(text):
+    """The ``path/to/instrument.py:ClassName`` of a ``--measurement`` of the user's own, else None."""
+    name = text.partition("(")[0].strip()
+    return name if ":" in name else None
+
+
+def simulate_instrument(args, measurement, text) -> None:
+    """``jaxcal simulate --measurement``: an instrument's readings at random poses (for a
+    contact, the nearest poses where the real machine touches), its own unknowns drawn with
+    the geometry's (``--length-error``, ``--angle-error``) and recorded in ``truth.json``."""
+    import jaxcal
+
+    from ._common import instrumented, refuse_with_instrument
+
+    manipulator = model(args)
+    refuse_with_instrument(args, (
+        ("--dof", args.dof is not None), ("--position-std", args.position_std is not None),
+        ("--orientation-std", args.orientation_std is not None), ("--frame instrument", args.frame != "base"),
+        ("--target-offset", args.target_offset is not None), ("--clean-out", args.clean_out is not None),
+        ("--blunders", args.blunders != 0),
+    ))
+    poses = 50 if args.poses is None else args.poses
+    if poses < 1:
+        raise JaxcalInputError(f"--poses must be a positive integer, got {poses}")
+    check_simulation_options(args)
+    robot = instrumented(manipulator, measurement)
+    error_key, data_key = keys_from_seed(args.seed)
+    true = jaxcal.perturb_parameters(nominal_parameters_of(robot), error_key, args.length_error, args.angle_error)
+    data, ok = jaxcal.simulate_measurements(robot, true, measurement, data_key, poses)
+    if not bool(ok):
+        what = f"make the contact {type(measurement).__name__} at" if measurement.touches else "reach"
+        raise ComputationFailed(f"the simulated machine failed to {what} some sampled pose")
+    write_simulation(args, manipulator, measurement, true, data, {"poses": poses, "dof": measurement.dof},
+                     measurement_name=user_instrument_name(text))
+
+
 def _clean_measurements(manipulator, frames, framed, measurement, data):
     """``(measurement, data)`` of the campaign's clean twin: the same commands and noise draws,
     measured in the base frame at the true measured point, without blunders."""
@@ -124,7 +160,7 @@ def simulation_frames(args, manipulator):
 
 
 def write_simulation(args, manipulator, measurement, true, data, settings: dict, where: str = "", metadata=None,
-                     clean=None) -> None:
+                     clean=None, measurement_name=None) -> None:
     """Write a simulation's measurements (``--out``) and true parameters (``--truth``; for a
     :class:`jaxcal.FramedParameters` the geometry and the true frames), the settings recorded
     in both, and report it; ``where`` says at which poses (text only); ``metadata`` adds header
@@ -132,7 +168,8 @@ def write_simulation(args, manipulator, measurement, true, data, settings: dict,
     import jaxcal
 
     settings = {"seed": args.seed, **settings, "length_error_m": args.length_error, "angle_error_rad": args.angle_error}
-    jaxcal.write_measurements(args.out, manipulator, measurement, data, {**(metadata or {}), **settings}, args.force)
+    jaxcal.write_measurements(args.out, manipulator, measurement, data, {**(metadata or {}), **settings}, args.force,
+                              measurement_name)
     extra = {}
     if clean is not None:
         twin = {k: v for k, v in settings.items() if not k.startswith("blunder")}
@@ -144,7 +181,10 @@ def write_simulation(args, manipulator, measurement, true, data, settings: dict,
     emit(
         args,
         {"measurements": args.out, "truth": args.truth, **settings, "model": manipulator.name, **extra},
-        f"wrote {settings['poses']} simulated {settings['dof']}-DOF measurements of {manipulator.name}{where} to "
+        f"wrote {settings['poses']} simulated "
+        + (f"{settings['dof']}-DOF measurements" if isinstance(measurement, jaxcal.Measurement) else
+           f"readings of {describe(measurement)}")
+        + f" of {manipulator.name}{where} to "
         f"{args.out} and the true parameters to {args.truth}",
     )
 
@@ -158,7 +198,8 @@ def calibrate(args) -> None:
 
     manipulator = model(args)
     check_output_path(args.out, args.force)
-    file = jaxcal.read_measurements(args.measurements, manipulator)
+    given, text = instrument(args)
+    file = jaxcal.read_measurements(args.measurements, manipulator, given)
     setup = jaxcal.measurement_setup(file, manipulator, args.position_std, args.orientation_std)
     manipulator, measurement = setup.manipulator, setup.measurement  # with its frames, where the file asks
     second = jaxcal.resolve_second_stage(manipulator, measurement, args.base) if args.second_stage == "auto" else ()
@@ -194,6 +235,8 @@ def calibrate(args) -> None:
     result = jaxcal.calibrate(problem, args.method, parameter, args.rule, **options)
     uncertainty = jaxcal.parameter_uncertainty(result.problem, result.identification, result.pilot)
     sources = {"measurements": args.measurements, "base": args.base}
+    if file.instrument is not None:
+        sources["measurement"] = file.metadata.get("measurement", text)
     if args.prior is not None:
         sources["prior_file"] = args.prior
     payload = result_payload(result.problem, result, uncertainty, file.lines, **sources)
@@ -216,7 +259,7 @@ def calibrate(args) -> None:
                   + (f"; {len(held)} the data resolves to no better than 0.1 mm / 1 mrad held at the first stage's "
                      "values" if held else "") + ")")
     summary = (
-        f"{args.method} on {file.data.n_poses} poses ({file.dof}-DOF): {diagnostics['status']} after "
+        f"{args.method} on {file.data.n_poses} poses ({describe(measurement)}): {diagnostics['status']} after "
         f"{diagnostics['iterations']} iterations; weighted residual {diagnostics['residual_norm_before']:.4g} -> "
         f"{diagnostics['residual_norm_after']:.4g}"
         + (f"; {jaxcal.METHODS[args.method].parameter} = {result.parameter} ({result.rule or 'given'})"

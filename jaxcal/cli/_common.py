@@ -2,7 +2,7 @@
 
 import sys
 
-from .._errors import JaxcalError
+from .._errors import JaxcalError, JaxcalInputError
 
 
 class ComputationFailed(JaxcalError):
@@ -53,3 +53,47 @@ def task_error_line(errors, manipulator) -> str:
         scaled, shown = float(value) * 1e6, "um" if unit == "m" else "urad"
         parts.append(f"{name} {scaled:.3f} {shown}")
     return "task error max (tool vs target): " + ", ".join(parts)
+
+
+#: Help of ``--measurement``, the same for every command that takes it.
+MEASUREMENT_HELP = (
+    "an instrument other than the pose: Name(keyword=value, ...) with Name one of Ballbar, FixedPoint, Plane, "
+    "Points, or path/to/instrument.py:ClassName(...) of your own; values in m and rad, e.g. "
+    "\"Ballbar(base_pivot=(0.05, 0, 0.3), platform_pivot=(0, 0, 0.1), std=1e-6)\""
+)
+
+
+def instrument(args):
+    """``(instrument, text)`` of ``--measurement``, or ``(None, None)`` without it."""
+    text = getattr(args, "measurement", None)
+    if text is None:
+        return None, None
+    from ..measurements import parse_measurement
+
+    return parse_measurement(text, "--measurement"), text.strip()
+
+
+def instrumented(manipulator, measurement):
+    """``manipulator`` with the unknowns of ``measurement`` identified beside its geometry
+    (:class:`jaxcal.Instrumented`), or itself where the instrument has none."""
+    import jaxcal
+
+    if measurement is None or measurement.nominal_parameters() is None:
+        return manipulator
+    return jaxcal.Instrumented(manipulator, measurement)
+
+
+def refuse_with_instrument(args, options) -> None:
+    """Refuse the pose-measurement ``options`` (``(flag, given)`` pairs) beside ``--measurement``."""
+    for flag, given in options:
+        if given:
+            raise JaxcalInputError(f"{flag} is for pose measurements; --measurement declares its own readings and std")
+
+
+def describe(measurement) -> str:
+    """``6-DOF`` for a pose, ``Ballbar: distance`` for an instrument (its components)."""
+    import jaxcal
+
+    if isinstance(measurement, jaxcal.Measurement):
+        return f"{measurement.dof}-DOF"
+    return f"{type(measurement).__name__}: {', '.join(measurement.component_names)}"

@@ -5,7 +5,7 @@ studies (:mod:`jaxcal.design`) on the command line."""
 from .._errors import JaxcalInputError
 from .._manipulator import nominal_parameters_of
 from .._simulation import keys_from_seed
-from ._common import ComputationFailed, emit, model
+from ._common import MEASUREMENT_HELP, ComputationFailed, describe, emit, instrument, instrumented, model, refuse_with_instrument
 
 #: Plan sizes of the random plans the Monte Carlo of ``--validate`` compares with, as
 #: multiples of the optimised plan's N.
@@ -25,7 +25,9 @@ def add_parsers(command, model_option) -> None:
     )
     poses.add_argument("--json", action="store_true", help="print JSON on stdout")
     model_option(poses)
-    poses.add_argument("--dof", type=int, choices=(6, 5, 3), default=6, help="measured DOF (6)")
+    poses.add_argument("--dof", type=int, choices=(6, 5, 3), help="measured DOF (6)")
+    poses.add_argument("--measurement", help=MEASUREMENT_HELP + " (instead of --dof; not a contact, whose poses are "
+                       "wherever the machine touches): the plan for its readings, its unknowns identified with the geometry")
     poses.add_argument("--poses", type=int, required=True, help="N, poses in the plan")
     poses.add_argument("--criterion", default="d", help=f"one of {', '.join(CRITERIA)} (d)")
     poses.add_argument("--steps", type=int, default=200, help="optimiser steps (200)")
@@ -61,16 +63,19 @@ def _criterion(name):
     return CRITERIA[name]
 
 
-def _check_plan_size(manipulator, dof, n_poses) -> None:
-    """Refuse a plan too small for the identified set before anything is compiled."""
+def _check_plan_size(manipulator, measurement, n_poses) -> None:
+    """Refuse a plan too small for the identified set before anything is compiled
+    (``measurement``: a DOF, or an instrument)."""
     from .._identifiability import resolve_identified
     from .._measurement import Measurement
 
-    n = len(resolve_identified(manipulator, Measurement(dof=dof), "measured"))
+    if isinstance(measurement, int):
+        measurement = Measurement(dof=measurement)
+    n, dof = len(resolve_identified(manipulator, measurement, "measured")), measurement.dof
     minimum = -(-n // dof)
     if n_poses < minimum:
         raise JaxcalInputError(
-            f"--poses {n_poses} gives {n_poses * dof} measured rows ({dof}-DOF), fewer than the {n} "
+            f"--poses {n_poses} gives {n_poses * dof} measured rows ({describe(measurement)}), fewer than the {n} "
             f"parameters {manipulator.name} identifies: at least {minimum} poses are needed"
         )
 
@@ -91,8 +96,19 @@ def design_poses(args) -> None:
             raise JaxcalInputError(f"--{option} must be at least {least}, got {getattr(args, option)}")
     if args.validate and args.validate < 50:
         raise JaxcalInputError(f"--validate takes T >= 50 trials, got {args.validate}")
-    _check_plan_size(manipulator, args.dof, args.poses)
-    problem = design.design_problem(manipulator, dof=args.dof)
+    given, text = instrument(args)
+    if given is not None:
+        refuse_with_instrument(args, (("--dof", args.dof is not None),))
+        if given.touches:
+            raise JaxcalInputError(f"{type(given).__name__} is a contact: its poses are wherever the machine touches, so "
+                                   "there is no plan of poses to design")
+        robot, measurement = instrumented(manipulator, given), given
+    else:
+        args.dof = 6 if args.dof is None else args.dof
+        robot, measurement = manipulator, args.dof
+    _check_plan_size(robot, measurement, args.poses)
+    problem = (design.design_problem(manipulator, dof=args.dof) if given is None
+               else design.design_problem(robot, measurement=given))
     optimisation_key, validation_key = keys_from_seed(args.seed)
     result = design.optimise_plan(problem, args.poses, args.criterion, args.steps, args.starts, optimisation_key)
     ik = inverse_kinematics(manipulator, nominal_parameters_of(manipulator), result.tasks)
@@ -102,7 +118,8 @@ def design_poses(args) -> None:
     random_index = jax.tree_util.tree_map(lambda a: a[0], result.start_indices)
     payload = {
         "model": manipulator.name,
-        "dof": args.dof,
+        "dof": problem.measurement.dof,
+        **({} if given is None else {"measurement": text}),
         "poses": args.poses,
         "identified_parameters": problem.n_identified,
         "criterion": args.criterion,
@@ -125,13 +142,14 @@ def design_poses(args) -> None:
     }
     if args.validate:
         payload["validation"] = _validate(problem, result.tasks, args.poses, args.validate, validation_key)
-    metadata = {"dof": args.dof, "criterion": args.criterion, "value": repr(float(result.value)),
+    metadata = {"dof": problem.measurement.dof, **({} if given is None else {"measurement": text}),
+                "criterion": args.criterion, "value": repr(float(result.value)),
                 "steps": args.steps, "starts": args.starts, "seed": args.seed}
     design.write_plan(args.out, manipulator, result.tasks, ik.actuators, metadata, args.force)
     better = "higher" if criterion.higher_is_better else "lower"
     lines = [
         f"{args.criterion} ({criterion.title}; {better} is better) of plans of {args.poses} poses of "
-        f"{manipulator.name} ({args.dof}-DOF, {problem.n_identified} identified parameters):",
+        f"{manipulator.name} ({describe(problem.measurement)}, {problem.n_identified} identified parameters):",
         f"  a random plan      {result.start_values[0]:.6g}",
         f"  best of {args.starts} random  {result.random_best:.6g}",
         f"  optimised          {result.value:.6g}  ({args.steps} Adam steps from each start)",
@@ -192,6 +210,8 @@ def simulate(args) -> None:
     """``jaxcal simulate``: at random poses (``--poses``), or at a plan's poses (``--plan``)."""
     from . import _calibration_commands
 
+    if args.measurement is not None and args.plan is None:
+        return _calibration_commands.simulate_instrument(args, *instrument(args))
     if args.plan is None:
         args.dof = 6 if args.dof is None else args.dof
         args.poses = 50 if args.poses is None else args.poses
@@ -218,7 +238,8 @@ def _simulate_plan(args) -> None:
 
     check_simulation_options(args)
     tasks, metadata = design.read_plan(args.plan, manipulator)
-    dof = args.dof
+    given, text = _plan_instrument(args, metadata)
+    dof = args.dof if given is None else given.dof
     if dof is None:
         try:
             dof = int(metadata.get("dof", 6))
@@ -226,12 +247,13 @@ def _simulate_plan(args) -> None:
             raise JaxcalInputError(f"{args.plan}: 'dof: {metadata['dof']}' is not 6, 5 or 3") from None
         if dof not in (6, 5, 3):
             raise JaxcalInputError(f"{args.plan}: 'dof: {dof}' is not 6, 5 or 3")
-    measurement = jaxcal.Measurement(
+    measurement = given if given is not None else jaxcal.Measurement(
         dof=dof,
         position_std=5e-6 if args.position_std is None else args.position_std,
         orientation_std=2e-5 if args.orientation_std is None else args.orientation_std,
         tool_point=manipulator.measurement_point,
     )
+    robot = instrumented(manipulator, given)
     ik = jaxcal.inverse_kinematics(manipulator, nominal_parameters_of(manipulator), jnp.asarray(tasks))
     unreached = np.flatnonzero(~np.asarray(ik.converged & ik.within_stroke))
     if unreached.size:
@@ -241,14 +263,38 @@ def _simulate_plan(args) -> None:
         )
     # The keys as in jaxcal simulate: the same seed, the same machine.
     error_key, data_key = keys_from_seed(args.seed)
-    true = jaxcal.perturb_parameters(nominal_parameters_of(manipulator), error_key, args.length_error, args.angle_error)
-    data, ok = design.measurements_at(manipulator, true, measurement, jax.random.split(data_key)[1], ik.actuators)
+    true = jaxcal.perturb_parameters(nominal_parameters_of(robot), error_key, args.length_error, args.angle_error)
+    data, ok = design.measurements_at(robot, true, measurement, jax.random.split(data_key)[1], ik.actuators)
     if not bool(ok):
         raise ComputationFailed("the simulated machine failed to reach some pose of the plan")
-    from ._calibration_commands import write_simulation
+    from ._calibration_commands import user_instrument_name, write_simulation
 
     write_simulation(args, manipulator, measurement, true, data,
-                     {"poses": int(tasks.shape[0]), "dof": dof, "plan": args.plan}, f" at the poses of {args.plan}")
+                     {"poses": int(tasks.shape[0]), "dof": dof, "plan": args.plan}, f" at the poses of {args.plan}",
+                     measurement_name=None if text is None else user_instrument_name(text))
+
+
+def _plan_instrument(args, metadata):
+    """``(instrument, text)`` of ``simulate --plan``: ``--measurement``, or the plan's own
+    ``# measurement:`` line (a plan of ``design poses --measurement``); ``(None, None)`` for a
+    pose plan. The two must agree where both are given; a contact is refused."""
+    from ..measurements import parse_measurement
+
+    given, text = instrument(args)
+    declared = metadata.get("measurement")
+    if declared is not None:
+        planned = parse_measurement(declared, f"{args.plan}: '# measurement:'")
+        if given is not None and given != planned:
+            raise JaxcalInputError(f"{args.plan} is a plan for {declared}, not for --measurement {text}")
+        given, text = planned, declared
+    if given is None:
+        return None, None
+    refuse_with_instrument(args, (("--dof", args.dof is not None), ("--position-std", args.position_std is not None),
+                                  ("--orientation-std", args.orientation_std is not None)))
+    if given.touches:
+        raise JaxcalInputError(f"{type(given).__name__} is a contact: its poses are wherever the machine touches, "
+                               "not a plan's (simulate it at random poses, without --plan)")
+    return given, text
 
 
 def design(args) -> None:

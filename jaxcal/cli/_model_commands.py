@@ -2,7 +2,7 @@
 
 from .._errors import JaxcalError, JaxcalInputError
 from .._manipulator import nominal_parameters_of
-from ._common import ComputationFailed, emit, model
+from ._common import ComputationFailed, emit, instrument, instrumented, model, refuse_with_instrument
 
 
 def models(args) -> None:
@@ -103,8 +103,9 @@ def _calibrated_set(manipulator, measurement, payload, rank: int) -> str:
         "second_stage_keeps": "each added parameter whose standard error at the first stage's result is at most "
                               "0.1 mm or 1 mrad; the others held",
     }
-    line = (f"  calibrate identifies the 6-DOF base set of the complete model at the nominal geometry: "
-            f"{len(first)} parameters")
+    which = ("the 6-DOF base set of the complete model" if isinstance(measurement, jaxcal.Measurement)
+             else f"the base set {type(measurement).__name__} sees")
+    line = f"  calibrate identifies {which} at the nominal geometry: {len(first)} parameters"
     if rank < len(first):
         line += (f", of which this measurement sees {rank} directions (the rest: held at their reference by TSVD "
                  "and RE, left free by LS)")
@@ -125,11 +126,18 @@ def identifiability(args) -> None:
     if args.poses < 1:
         raise JaxcalInputError(f"--poses must be a positive integer, got {args.poses}")
     own = manipulator
-    if args.frame == "instrument" or args.target == "unknown":
-        manipulator = jaxcal.MeasurementFrames(
-            own, args.frame == "instrument", own.measurement_point if args.target == "unknown" else None
-        )
-    measurement = jaxcal.Measurement(dof=args.dof, tool_point=manipulator.measurement_point)
+    given, _ = instrument(args)
+    if given is not None:
+        refuse_with_instrument(args, (("--dof", args.dof is not None), ("--frame instrument", args.frame != "base"),
+                                      ("--target unknown", args.target != "known")))
+        manipulator, measurement = instrumented(own, given), given
+    else:
+        args.dof = 6 if args.dof is None else args.dof
+        if args.frame == "instrument" or args.target == "unknown":
+            manipulator = jaxcal.MeasurementFrames(
+                own, args.frame == "instrument", own.measurement_point if args.target == "unknown" else None
+            )
+        measurement = jaxcal.Measurement(dof=args.dof, tool_point=manipulator.measurement_point)
     try:
         report = jaxcal.model_identifiability(manipulator, measurement, args.poses, args.seed, args.rtol)
     except JaxcalInputError:
@@ -138,16 +146,19 @@ def identifiability(args) -> None:
         raise ComputationFailed(str(error)) from None
     payload = {
         "model": manipulator.name,
-        "dof": args.dof,
+        "dof": measurement.dof,
         "measured_components": list(measurement.component_names),
-        "measurement_point_m": list(measurement.tool_point),
+        **({"measurement_point_m": list(measurement.tool_point)} if given is None else {"measurement": args.measurement.strip()}),
         "poses": args.poses,
         "seed": args.seed,
         **report.as_dict(),
     }
+    described = (f"{args.dof}-DOF measurement ({', '.join(measurement.component_names)})" if given is None else
+                 f"{type(given).__name__} ({', '.join(measurement.component_names)}"
+                 + (f"; {len(jaxcal.parameter_names(given.nominal_parameters()))} parameters of its own, identified "
+                    "with the geometry)" if given.nominal_parameters() is not None else ")"))
     lines = [
-        f"{manipulator.name}, {args.dof}-DOF measurement ({', '.join(measurement.component_names)}),"
-        f" {args.poses} poses, seed {args.seed}:",
+        f"{manipulator.name}, {described}, {args.poses} poses, seed {args.seed}:",
         f"  rank {report.rank} of {report.n_params} parameters"
         f" (singular values below {args.rtol:g} x the largest count as zero)",
         f"  condition number of the identifiable set: {report.condition_number:.4g}",
@@ -158,7 +169,7 @@ def identifiability(args) -> None:
             f"fewer than the {report.n_params} parameters: the rows cap the rank at {report.n_rows}; "
             "use more poses for the model's own rank"
         )
-    if manipulator is not own:
+    if given is None and manipulator is not own:  # measurement frames
         gauge = len(manipulator.gauge_parameters)
         own_rank = jaxcal.model_identifiability(own, jaxcal.Measurement(dof=args.dof, tool_point=own.measurement_point),
                                                 args.poses, args.seed, args.rtol).rank

@@ -13,8 +13,10 @@ from ._ballbar import Ballbar, BallbarParameters
 from ._contacts import FixedPoint, FixedPointParameters, Plane, PlaneParameters
 from ._loading import get_measurement
 from ._points import Points, PointsParameters
+from ._text import BUILT_IN, measurement_text, parse_measurement
 
 __all__ = [
+    "BUILT_IN",
     "Ballbar",
     "BallbarParameters",
     "FixedPoint",
@@ -24,4 +26,6 @@ __all__ = [
     "Points",
     "PointsParameters",
     "get_measurement",
+    "measurement_text",
+    "parse_measurement",
 ]

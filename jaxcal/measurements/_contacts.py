@@ -154,7 +154,9 @@ class Plane(AbstractMeasurement):
         normal = np.asarray(check_vector("normal", normal))
         if np.linalg.norm(normal) == 0:
             raise JaxcalInputError("normal must be a non-zero vector")
-        self.normal = tuple(float(v) for v in normal / np.linalg.norm(normal))
+        length = np.linalg.norm(normal)
+        # A unit normal is kept as given, so that writing and reading a plane gives it back.
+        self.normal = tuple(float(v) for v in (normal if abs(length - 1.0) < 1e-14 else normal / length))
         if isinstance(offset, bool) or not isinstance(offset, (int, float)) or not np.isfinite(offset):
             raise JaxcalInputError(f"offset must be a finite number (m), got {offset!r}")
         self.offset = float(offset)
