@@ -92,11 +92,17 @@ def check_measurement(
     is wrong (an exception raised in the instrument's own code is named by its method, file
     and line).
     """
+    return _named(measurement, lambda label: _check(measurement, manipulator, label, n_poses, seed, rtol))
+
+
+def _named(measurement, check):
+    """``check(label)``, an exception raised in the instrument's own code turned into a
+    :class:`MeasurementContractError` naming its method, file and line."""
     label = type(measurement).__name__
     if not isinstance(measurement, AbstractMeasurement):
         _fail(label, "is not a jaxcal.AbstractMeasurement")
     try:
-        return _check(measurement, manipulator, label, n_poses, seed, rtol)
+        return check(label)
     except MeasurementContractError:
         raise
     except Exception as error:
@@ -104,6 +110,25 @@ def check_measurement(
         if message is None:
             raise
         raise MeasurementContractError(f"measurement {label}: {message}") from error
+
+
+def check_measurement_shapes(measurement: AbstractMeasurement) -> None:
+    """The contract's quick part, which computes nothing: the constants (checks 1 and 2) and
+    the shape and dtype of ``read()`` by :func:`jax.eval_shape`. Raises
+    :class:`MeasurementContractError` naming what is wrong (an exception raised in the
+    instrument's own code by its method, file and line); the command line runs it on an
+    instrument of the user's own as it loads it."""
+    _named(measurement, lambda label: _check_shapes(measurement, label))
+
+
+def _check_shapes(measurement, label) -> None:
+    dof = _check_constants(measurement, label)
+    own = _check_parameters(measurement, label)
+    out = jax.eval_shape(measurement.read, jax.ShapeDtypeStruct((6,), jnp.float64), own)
+    if getattr(out, "shape", None) != (dof,) or getattr(out, "dtype", None) != jnp.float64:
+        shown = f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}".strip()
+        _fail(label, f"read() must return a float64 array of shape ({dof},) (one entry per component of "
+                     f"{measurement.component_names!r}), got {shown}")
 
 
 def _check(measurement, manipulator, label, n_poses, seed, rtol):

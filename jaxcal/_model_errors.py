@@ -38,11 +38,14 @@ def model_source_files(manipulator) -> frozenset:
     return frozenset(files)
 
 
-def loaded_model_files() -> frozenset:
-    """Absolute paths of the model files :func:`jaxcal.get_model` has loaded in this process,
-    and of the modules named as ``package.module:ClassName`` (what the CLI's ``--model`` gave)."""
+def loaded_model_files(what: str = None) -> frozenset:
+    """Absolute paths of the files of the user's own classes loaded in this process by
+    :func:`jaxcal.get_model` and :func:`jaxcal.measurements.parse_measurement` (``what``:
+    ``"model"`` or ``"measurement"`` for those of one kind; None for both)."""
     files = set()
-    for module in list(sys.modules.values()):
+    for name, module in list(sys.modules.items()):
+        if what is not None and not name.startswith(f"jaxcal_user_{what}_"):
+            continue
         if hasattr(module, "__jaxcal_version__") and getattr(module, "__file__", None):
             files.add(os.path.abspath(module.__file__))
     return frozenset(files)

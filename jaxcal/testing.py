@@ -85,7 +85,7 @@ from ._parameters import (
     parameter_units,
 )
 from ._measurement import Measurement
-from ._measurement_contract import MeasurementContractError, MeasurementReport, check_measurement
+from ._measurement_contract import MeasurementContractError, MeasurementReport, check_measurement, check_measurement_shapes
 from ._simulation import perturb_parameters
 
 #: Tolerance (m, rad) of the forward-inverse round trip, as in :func:`jaxcal.check_workspace`.
@@ -766,4 +766,5 @@ __all__ = [
     "check_manipulator",
     "check_manipulator_shapes",
     "check_measurement",
+    "check_measurement_shapes",
 ]

@@ -207,3 +207,28 @@ def test_what_jaxcal_writes_for_an_instrument_it_reads_back_exactly(tmp_path):
     np.testing.assert_array_equal(file.data.actuators, data.actuators)
     np.testing.assert_array_equal(file.data.measured, data.measured)
     assert "distance_3[m]" in open(path).read()
+
+
+def test_an_instrument_of_your_own_that_raises_or_reads_the_wrong_shape_is_named_as_it_loads(capsys, tmp_path):
+    (tmp_path / "faulty.py").write_text(
+        "import jax.numpy as jnp\n"
+        "import jaxcal\n\n\n"
+        "class Faulty(jaxcal.AbstractMeasurement):\n"
+        "    component_names = ('h',)\n"
+        "    component_units = ('m',)\n\n"
+        "    @property\n"
+        "    def standard_deviations(self):\n"
+        "        return jnp.ones(1) * 1e-6\n\n"
+        "    def read(self, pose, params):\n"
+        "        raise ValueError('no sensor attached')\n"
+    )
+    (tmp_path / "wide.py").write_text(
+        (tmp_path / "faulty.py").read_text().replace("Faulty", "Wide").replace(
+            "raise ValueError('no sensor attached')", "return jnp.concatenate([pose[:2], pose[:1]])")
+    )
+    for name, message in (("faulty.py:Faulty", "read (faulty.py, line 14) raised ValueError: no sensor attached"),
+                          ("wide.py:Wide", r"shape (1,) (one entry per component of ('h',)), got float64 (3,)")):
+        code, _, err = run(capsys, "simulate", "--model", "3prs", "--measurement", f"{tmp_path / name}",
+                           "--poses", "20", "--out", str(tmp_path / "m.csv"), "--truth", str(tmp_path / "t.json"))
+        assert code == 2 and message in err and err.count("\n") == 1
+        assert not os.path.exists(tmp_path / "m.csv")

@@ -10,7 +10,7 @@ status" section says the same):
   converge, targets cannot be reached (``evaluate``: any target; ``compensate``: every target;
   the count is given and no statistic of a failed target is printed as a number).
 - 2: bad input: arguments, files, paths (every output path is checked before computing),
-  and a model of the user's own whose code raises (the message names its method, file and
+  and a model or instrument of the user's own whose code raises (the message names its method, file and
   line).
 - 130: interrupted (Ctrl-C): one line on stderr, no partial output file.
 - 141: stdout closed by its reader (``jaxcal ... | head``): the command stops quietly, as
@@ -265,7 +265,7 @@ def _user_model_files(args) -> frozenset:
     model = getattr(args, "model", None)
     if not (isinstance(model, str) and ":" in model):
         return frozenset()
-    files = set(loaded_model_files())
+    files = set(loaded_model_files("model"))
     module = sys.modules.get(model.rpartition(":")[0])  # package.module:ClassName
     if getattr(module, "__file__", None):
         files.add(os.path.abspath(module.__file__))

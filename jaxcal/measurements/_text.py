@@ -102,11 +102,19 @@ def parse_measurement(text: str, where: str = "--measurement") -> AbstractMeasur
         if missing:
             raise JaxcalInputError(f"{where}: {takes}; {', '.join(missing)} missing (no default)")
     try:
-        return cls(**arguments)
+        measurement = cls(**arguments)
     except JaxcalInputError as error:
         raise JaxcalInputError(f"{where}: {name}: {error}") from None
     except Exception as error:
         raise JaxcalInputError(f"{where}: {name}(...) failed: {one_line(error)}") from error
+    if ":" in name:  # the user's own: its shapes checked now, not deep inside a computation
+        from .._measurement_contract import MeasurementContractError, check_measurement_shapes
+
+        try:
+            check_measurement_shapes(measurement)
+        except MeasurementContractError as error:
+            raise JaxcalInputError(f"{where}: {error}") from None
+    return measurement
 
 
 def _literal(value, field: str, cls: type):
