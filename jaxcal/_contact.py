@@ -41,7 +41,8 @@ def touching_actuators(
     manipulator: AbstractManipulator, params: AbstractParameters, measurement: AbstractMeasurement, actuators
 ):
     """``(actuators (N, n_actuators), converged (N,))``: the commands nearest ``actuators``
-    (N, n_actuators), m, along least-change Gauss-Newton steps, at which the machine ``params``
+    (N, n_actuators), m, along least-change Gauss-Newton steps projected onto the stroke, at
+    which the machine ``params``
     makes the contact ``measurement`` (its reading below :data:`CONTACT_TOLERANCE`), and
     whether each got there with forward kinematics converged."""
 
@@ -49,13 +50,20 @@ def touching_actuators(
         fk = forward_kinematics(manipulator, params, q, start)
         return reading_at_pose(manipulator, measurement, fk.pose, params), fk
 
+    lower, upper = (jnp.asarray(b, dtype=jnp.float64) for b in zip(*manipulator.stroke))
+
     def one(q):
         def step(_, carry):
             q, start = carry
             r, fk = reading(q, start)
             jac = jax.jacfwd(lambda x: reading(x, start)[0])(q)
             move = jnp.linalg.lstsq(jac, r)[0]
-            return q - move, jax.lax.stop_gradient(fk.configuration)
+            # Kept inside the stroke (the contact is wanted where the machine can go): an
+            # actuator at a limit that the step would push beyond it is held there, and the
+            # others take the step (a zero column gets no share of a least-norm step).
+            held = ((q <= lower) & (q - move < lower)) | ((q >= upper) & (q - move > upper))
+            move = jnp.linalg.lstsq(jnp.where(held[None, :], 0.0, jac), r)[0]
+            return jnp.clip(q - move, lower, upper), jax.lax.stop_gradient(fk.configuration)
 
         start = manipulator.home_configuration()
         q, start = jax.lax.fori_loop(0, CONTACT_ITERATIONS, step, (q, start))

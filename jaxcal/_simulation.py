@@ -50,6 +50,10 @@ def perturb_parameters(
     return unflatten(flat + scale * jax.random.normal(key, flat.shape, dtype=flat.dtype))
 
 
+#: A contact campaign draws this many times the poses it keeps (see :func:`simulate_measurements`).
+CONTACT_DRAWS = 2
+
+
 @eqx.filter_jit
 def simulate_measurements(
     manipulator: AbstractManipulator,
@@ -62,9 +66,12 @@ def simulate_measurements(
     """``(data, converged)``: simulated :class:`CalibrationData` of the real machine
     ``true_params`` at ``n_poses`` random poses, and whether every pose worked (bool scalar).
 
-    For a contact (:attr:`jaxcal.AbstractMeasurement.touches`), each pose is the one nearest the drawn one where
-    the real machine touches (:func:`jaxcal.touching_actuators`), and the readings are the
-    noise alone.
+    For a contact (:attr:`jaxcal.AbstractMeasurement.touches`), each pose is the one nearest a
+    drawn one where the real machine touches (:func:`jaxcal.touching_actuators`), and the
+    readings are the noise alone: :data:`CONTACT_DRAWS` times ``n_poses`` poses are drawn and
+    the first ``n_poses`` from which the machine reaches the contact inside its stroke are kept
+    (as an operator skips a pose the machine cannot bring into contact); ``converged`` says
+    whether there were that many.
 
     ``key`` is split into one key for the poses and one for the noise. Jit- and vmap-compatible
     (vmap over ``key`` and ``true_params`` for Monte Carlo). The commands are those the
@@ -74,12 +81,15 @@ def simulate_measurements(
     """
     pose_key, noise_key = jax.random.split(key)
     commanded = manipulator.commanded  # for jaxcal.MeasurementFrames: the manipulator it wraps
-    tasks = sample_tasks(commanded, pose_key, n_poses)
+    contact = touches(measurement)
+    tasks = sample_tasks(commanded, pose_key, n_poses * (CONTACT_DRAWS if contact else 1))
     ik = inverse_kinematics(commanded, nominal_parameters_of(commanded), tasks)
     actuators, ok = ik.actuators, ik.converged & ik.within_stroke
-    if touches(measurement):  # the real machine driven from there until it touches
+    if contact:  # the real machine driven from there until it touches
         actuators, touching = touching_actuators(manipulator, true_params, measurement, actuators)
         ok = ik.converged & touching & within_stroke(commanded, actuators)
+        kept = jnp.argsort(~ok, stable=True)[:n_poses]  # the first n_poses that touch
+        actuators, ok = actuators[kept], ok[kept]
     measured, fk_ok = predict_measurements(manipulator, true_params, actuators, measurement)
     if noise:
         std = measurement.standard_deviations

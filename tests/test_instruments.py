@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import jaxcal
+from jaxcal._simulation import CONTACT_DRAWS
 from jaxcal.measurements import Ballbar, FixedPoint, Plane, Points
 
 
@@ -250,7 +251,9 @@ def test_a_contact_campaign_is_simulated_where_the_machine_touches():
     data, ok = jaxcal.simulate_measurements(model, true, nest, jax.random.PRNGKey(1), 20, noise=False)
     assert bool(ok)
     np.testing.assert_allclose(data.measured, 0.0, atol=1e-12)
-    commanded = jaxcal.inverse_kinematics(robot, robot.nominal_parameters(), jaxcal.sample_tasks(robot, jax.random.split(jax.random.PRNGKey(1))[0], 20)).actuators
+    # Every pose of the hexapod can be brought into the nest: the first 20 of the draws are kept.
+    drawn = jaxcal.sample_tasks(robot, jax.random.split(jax.random.PRNGKey(1))[0], 20 * CONTACT_DRAWS)[:20]
+    commanded = jaxcal.inverse_kinematics(robot, robot.nominal_parameters(), drawn).actuators
     assert float(jnp.min(jnp.max(jnp.abs(data.actuators - commanded), axis=1))) > 1e-4  # moved to touch
     # The nominal model does not touch at the real machine's contact commands.
     nominal_gap, _ = jaxcal.predict_measurements(model, model.nominal_parameters(), data.actuators, nest)
