@@ -43,7 +43,7 @@ def _centre(robot):
 
 def instruments(robot):
     """``[(label, instrument)]`` of the README's table, each with exact readings (1e-9)."""
-    m = np.asarray(robot.measurement_point)
+    m = np.asarray([float(v) for v in robot.measurement_point])
     reflectors = (tuple(m), tuple(m + (0.1, 0.0, 0.0)), tuple(m + (0.0, 0.1, 0.0)))
     b = np.asarray(BASE_PIVOTS[robot.name])
     setups = tuple(tuple(b + d) for d in ((0.0, 0.0, 0.0), (0.2, 0.0, 0.0), (0.0, 0.2, 0.0)))
@@ -78,7 +78,7 @@ def recover(robot, instrument):
     data, ok = jaxcal.simulate_measurements(model, true, instrument, jax.random.PRNGKey(4), 80, noise=False)
     unseen, ok_unseen = jaxcal.simulate_measurements(model, true, instrument, jax.random.PRNGKey(5), 40, noise=False)
     if not (bool(ok) and bool(ok_unseen)):
-        return "the real machine does not make the contact at every drawn pose"
+        return "the real machine makes the contact from too few of the drawn poses"
     try:
         problem = jaxcal.CalibrationProblem(model, instrument, data, identified="measured")
     except jaxcal.JaxcalInputError as error:
