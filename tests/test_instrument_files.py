@@ -232,3 +232,15 @@ def test_an_instrument_of_your_own_that_raises_or_reads_the_wrong_shape_is_named
                            "--poses", "20", "--out", str(tmp_path / "m.csv"), "--truth", str(tmp_path / "t.json"))
         assert code == 2 and message in err and err.count("\n") == 1
         assert not os.path.exists(tmp_path / "m.csv")
+
+
+def test_the_readmes_instrument_example_runs():
+    """The README's Python block of *Instruments* (a ballbar on the hexapod), run as written."""
+    import re
+
+    readme = open(os.path.join(os.path.dirname(__file__), os.pardir, "README.md")).read()
+    (block,) = [b for b in re.findall(r"```python\n(.*?)```", readme, re.S) if "Ballbar(" in b]
+    namespace = {}
+    exec(compile(block, "README.md", "exec"), namespace)
+    assert bool(namespace["ok"]) and bool(namespace["result"].identification.converged)
+    assert namespace["plan"].n_identified == len(namespace["result"].problem.identified)
