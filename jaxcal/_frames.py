@@ -347,7 +347,7 @@ def measurement_setup(file, manipulator: AbstractManipulator, position_std=None,
     A file that declares an instrument with unknowns of its own (``# measurement:``) is
     identified with it: the manipulator is then :class:`jaxcal.Instrumented`."""
     measurement = file.measurement(manipulator, position_std, orientation_std)
-    if getattr(file, "instrument", None) is not None:
+    if file.instrument is not None:
         from ._instrumented import Instrumented
 
         if measurement.nominal_parameters() is not None:

@@ -55,6 +55,7 @@ from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS, nominal_pa
 from ._measurement import Measurement
 from ._parameters import parameters_as_dict, parameters_from_dict, parameter_names, parameter_units
 from ._stages import held_names
+from .measurements import measurement_text, parse_measurement
 
 MEASUREMENT_FORMAT = """Measurement CSV (one pose per row):
 
@@ -516,8 +517,6 @@ _POSE_ONLY_KEYS = ("measurement_point_m", "measurement_point_std_m", "position_s
 def _declared_instrument(path: str, metadata: dict, given):
     """The instrument of a file's ``# measurement:`` line, or ``given`` where it has none; a
     file whose line disagrees with ``given`` is refused, as are pose-file lines beside it."""
-    from .measurements import parse_measurement
-
     text = metadata.get("measurement")
     declared = None if text is None else parse_measurement(text, f"{path}: '# measurement:'")
     if declared is not None and given is not None and declared != given:
@@ -1041,13 +1040,6 @@ def _instrument_values(params) -> dict:
     (SI units), with their units."""
     own = params.instrument
     return {"values": parameters_as_dict(own), "units": dict(zip(parameter_names(own), parameter_units(own)))}
-
-
-def measurement_text(measurement, name=None) -> str:
-    """The ``# measurement:`` line of an instrument (:func:`jaxcal.measurements.measurement_text`)."""
-    from .measurements import measurement_text as text
-
-    return text(measurement, name)
 
 
 def _frames_payload(problem, params):

@@ -26,7 +26,6 @@ The random poses are platform poses of ``manipulator`` over its output range whe
 given, and otherwise positions within 0.3 m of the origin and angles within 0.5 rad.
 """
 
-import contextlib
 from typing import NamedTuple
 
 import equinox as eqx
@@ -39,7 +38,7 @@ from ._jacobian import identification_jacobian, predict_measurements
 from ._kinematics import inverse_kinematics, sample_tasks
 from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._measurement import AbstractMeasurement
-from ._model_errors import describe_model_error, model_source_files
+from ._model_errors import own_errors_named
 from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
 
 #: Tolerance of jit against eager and of vmap against a loop, relative to the readings' size.
@@ -101,15 +100,8 @@ def _named(measurement, check):
     label = type(measurement).__name__
     if not isinstance(measurement, AbstractMeasurement):
         _fail(label, "is not a jaxcal.AbstractMeasurement")
-    try:
+    with own_errors_named(measurement, MeasurementContractError, f"measurement {label}"):
         return check(label)
-    except MeasurementContractError:
-        raise
-    except Exception as error:
-        message = describe_model_error(error, model_source_files(measurement))
-        if message is None:
-            raise
-        raise MeasurementContractError(f"measurement {label}: {message}") from error
 
 
 def check_measurement_shapes(measurement: AbstractMeasurement) -> None:

@@ -8,6 +8,7 @@ method raised what, and where. Python control flow on a traced array (``if``, ``
 JAX's own message.
 """
 
+import contextlib
 import os
 import sys
 import traceback
@@ -85,3 +86,19 @@ def describe_model_error(error: BaseException, files) -> str | None:
             "branch with jnp.where or jax.lax.cond"
         )
     return f"{frame.name} ({where}) raised {one_line(error)}"
+
+
+@contextlib.contextmanager
+def own_errors_named(owner, contract_error: type, label: str):
+    """An exception raised in the code of ``owner`` (a user's model or instrument) becomes a
+    ``contract_error`` ``"{label}: {method (file, line) raised ...}"``; one of that class, and
+    one not from the owner's code, passes through unchanged."""
+    try:
+        yield
+    except contract_error:
+        raise
+    except Exception as error:
+        message = describe_model_error(error, model_source_files(owner))
+        if message is None:
+            raise
+        raise contract_error(f"{label}: {message}") from error

@@ -53,7 +53,6 @@ are ``n_poses`` (random poses), ``points_per_axis`` (the grid) and ``fd_poses`` 
 finite-difference check, which costs 2 forward kinematics per parameter and pose).
 """
 
-import contextlib
 import dataclasses
 import math
 import operator
@@ -75,7 +74,7 @@ from ._kinematics import (
     tool_poses,
 )
 from ._manipulator import POSE_COMPONENT_NAMES, AbstractManipulator
-from ._model_errors import describe_model_error, model_source_files
+from ._model_errors import own_errors_named
 from ._parameters import (
     AbstractParameters,
     flatten_parameters,
@@ -490,19 +489,10 @@ def check_manipulator(
         )
 
 
-@contextlib.contextmanager
 def _the_models_errors_named(manipulator):
     """An exception raised in the model's own code becomes a :class:`ManipulatorContractError`
     naming its method, file and line (:func:`jaxcal._model_errors.describe_model_error`)."""
-    try:
-        yield
-    except ManipulatorContractError:
-        raise
-    except Exception as error:
-        message = describe_model_error(error, model_source_files(manipulator))
-        if message is None:
-            raise
-        raise ManipulatorContractError(f"model {_Checker(manipulator).label}: {message}") from error
+    return own_errors_named(manipulator, ManipulatorContractError, f"model {_Checker(manipulator).label}")
 
 
 def check_manipulator_shapes(manipulator: AbstractManipulator) -> None:
