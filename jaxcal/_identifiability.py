@@ -259,7 +259,12 @@ GENERIC_SEED = 2016
 
 def _base_set_poses(manipulator: AbstractManipulator, n_poses: int, seed: int, generic: bool):
     """``(params, actuators)``: the nominal or generic geometry, and the commands of
-    ``n_poses`` random poses, from which base sets are found."""
+    ``n_poses`` random poses, from which base sets are found (one compiled program)."""
+    return _base_set_program(manipulator, n_poses, seed, generic)
+
+
+@eqx.filter_jit
+def _base_set_program(manipulator, n_poses: int, seed: int, generic: bool):
     from ._simulation import perturb_parameters
 
     params = nominal_parameters_of(manipulator)
