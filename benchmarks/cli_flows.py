@@ -6,8 +6,10 @@ system CPU-seconds and wall seconds) and ``JAX_LOG_COMPILES=1`` (programs built:
 empty compilation cache, warm the same command again. The baseline, in the same run, is
 ``python -c "import jax"``: a warm command's CPU time is reported as a ratio to it.
 
-Flows: simulate then calibrate (TSVD, GCV) of a 40-row 6-DOF file of each built-in model, and a
-47-row file of the same pose bucket after it.
+Flows (``--flows``): ``calibrate``, simulate then calibrate (TSVD, GCV) of a 40-row 6-DOF file of
+each built-in model, and a 47-row file of the same pose bucket after it; ``design``, ``jaxcal
+design poses --dof 6`` of each built-in model: N = 22 cold and warm, N = 30 after it, and N = 22
+with ``--steps 200`` (the gradient program) from an empty cache again.
 
 Writes ``cli_flows.json`` and prints a Markdown table (``--out DIR``, this folder by default).
 Exit status 0, 1 when a command failed, 2 for bad arguments.
@@ -49,14 +51,26 @@ def measure(argv, cache: str, cwd: str) -> dict:
     }
 
 
-def run(out: str) -> dict:
+def _design_flows(jaxcal, model, cache, work, rows) -> None:
+    poses = [jaxcal, "design", "poses", "--model", model, "--dof", "6", "--poses", "22", "--out", "plan.csv", "--force"]
+    shutil.rmtree(cache, ignore_errors=True)
+    rows[f"design poses {model} cold"] = measure(poses, cache, work)
+    rows[f"design poses {model} warm"] = measure(poses, cache, work)
+    rows[f"design poses {model} N = 30 after it"] = measure([*poses[:8], "30", *poses[9:]], cache, work)
+    shutil.rmtree(cache, ignore_errors=True)
+    rows[f"design poses {model} --steps 200 cold"] = measure([*poses, "--steps", "200"], cache, work)
+
+
+def run(out: str, flows=("calibrate", "design")) -> dict:
     jaxcal = shutil.which("jaxcal")
     if jaxcal is None:
         raise RuntimeError("the jaxcal command is not installed (pip install -e .)")
     work = tempfile.mkdtemp(prefix="jaxcal-cli-flows-")
     cache = os.path.join(work, "cache")
     rows = {"import_jax": measure([sys.executable, "-c", "import jax"], "off", work)}
-    for model in MODELS:
+    for model in MODELS if "design" in flows else ():
+        _design_flows(jaxcal, model, cache, work, rows)
+    for model in MODELS if "calibrate" in flows else ():
         for poses in (40, 47):
             subprocess.run(
                 [jaxcal, "simulate", "--model", model, "--dof", "6", "--poses", str(poses), "--seed", str(SEEDS[poses]),
@@ -73,8 +87,10 @@ def run(out: str) -> dict:
     baseline = rows["import_jax"]["cpu_s"]
     for name, row in rows.items():
         row["cpu_over_import_jax"] = round(row["cpu_s"] / baseline, 2)
-    with open(os.path.join(out, "cli_flows.json"), "w") as handle:
+    path = os.path.join(out, "cli_flows.json")
+    with open(path + ".partial", "w") as handle:
         json.dump(rows, handle, indent=1)
+    os.replace(path + ".partial", path)
     return rows
 
 
@@ -91,12 +107,18 @@ def table(rows: dict) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.cli_flows", description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=DEFAULT_OUT, help="folder for cli_flows.json (default: benchmarks/)")
+    parser.add_argument("--flows", default="calibrate,design", help="calibrate, design or both (the default)")
     args = parser.parse_args(argv)
+    flows = tuple(args.flows.split(","))
+    if not flows or set(flows) - {"calibrate", "design"}:
+        print(f"python -m benchmarks.cli_flows: error: --flows takes calibrate and/or design, got {args.flows!r}",
+              file=sys.stderr)
+        return 2
     if not os.path.isdir(args.out):
         print(f"python -m benchmarks.cli_flows: error: --out {args.out!r} is no folder", file=sys.stderr)
         return 2
     try:
-        rows = run(args.out)
+        rows = run(args.out, flows)
     except RuntimeError as error:
         print(f"python -m benchmarks.cli_flows: failed: {error}", file=sys.stderr)
         return 1

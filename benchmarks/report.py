@@ -342,7 +342,7 @@ def _footnotes(results: dict) -> list:
     if "W5" in w:
         lines.append(
             "W5: jaxcal alone (the baseline has no design studies); the plan rows time "
-            "jaxcal.design.optimise_plan (random starts, the compiled Adam loop, the values), the "
+            "jaxcal.design.optimise_plan (the exchange plan, random starts, the compiled Adam loop, the values), the "
             f"gradient rows jax.grad of the jitted index ({w['W5']['n_targets']} targets)."
         )
     return lines

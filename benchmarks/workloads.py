@@ -16,9 +16,9 @@ arrays. Times in s, memory in bytes.
   (N * 5, 33) shape in NumPy.
 - W4: scaling: W1 against N, W3 against the grid size.
 - W5: design studies (issue 12; jaxcal only, no baseline computes them): a measurement plan
-  optimised with optax (``design_poses`` poses, ``design_steps`` Adam steps from
-  ``design_starts`` random starts in one compiled call, 5-DOF, the 343 targets of the output
-  range), and the cost of the gradient of an index with respect to the poses (and of the
+  optimised with optax (``design_poses`` poses, ``design_steps`` projected Adam steps from the
+  exchange plan and ``design_starts`` random starts in one compiled call, 5-DOF, the 343
+  targets of the output range), and the cost of the gradient of an index with respect to the poses (and of the
   predicted error with respect to the design dimensions) against the index itself.
 
 "Exactly ``iterations`` updates": ``step_tolerance=0`` and ``divergence_factor=inf``, so no
@@ -712,8 +712,8 @@ def design_workload(settings: Settings) -> dict:
             jax.jit(lambda v: design.structure_loss(problem, tasks, names, v)), values))
     return {
         "description": (
-            f"design studies: a plan of N={n} poses optimised with Adam, {steps} steps from {starts} "
-            f"random starts in one call (3-PRS, 5-DOF, {problem.targets.shape[0]} targets); the "
+            f"design studies: a plan of N={n} poses optimised with projected Adam, {steps} steps from the "
+            f"exchange plan and {starts} random starts in one call (3-PRS, 5-DOF, {problem.targets.shape[0]} targets); the "
             "gradient of an index against the index (jitted, steady state)"
         ),
         "n_poses": n,

@@ -44,12 +44,15 @@ class IdentificationJacobian(eqx.Module):
     - `converged`: (N,) whether forward kinematics converged at each pose.
     - `configuration`: (N, n_configuration) the forward-kinematic solutions (a warm start
       for the next evaluation nearby).
+    - `observed_jacobian`: (N, k, n_columns) the derivatives of ``observed`` where it was
+      given, else None.
     """
 
     jacobian: jax.Array
     prediction: jax.Array
     converged: jax.Array
     configuration: jax.Array
+    observed_jacobian: jax.Array = None
 
     def weighted(self, measurement: AbstractMeasurement):
         """The stacked, weighted Jacobian (N * dof, n_params): each row divided by its std."""
@@ -137,6 +140,7 @@ def identification_jacobian(
     columns: tuple = None,
     initial_configurations=None,
     newton: NewtonOptions = NewtonOptions(),
+    observed=None,
 ) -> IdentificationJacobian:
     """Identification Jacobian at actuator inputs ``actuators`` (N, n_actuators), m.
 
@@ -146,7 +150,10 @@ def identification_jacobian(
     example a base parameter set), which costs one tangent of the loop closure per column.
     ``initial_configurations`` (N, n_configuration) warm-start the
     forward kinematics of each pose (the home configuration by default); ``newton`` sets its
-    iteration limits (:class:`jaxcal.NewtonOptions`). Jit- and vmap-compatible.
+    iteration limits (:class:`jaxcal.NewtonOptions`). ``observed``, a function of the platform
+    pose (6,) to (k,), gets its derivatives too (``observed_jacobian``), from the same forward
+    kinematics and loop-closure derivatives (the design studies' tool frame at their targets).
+    Jit- and vmap-compatible.
     """
     actuators = _check_actuator_batch(manipulator, actuators)
     check_instrument(manipulator, measurement)
@@ -171,11 +178,13 @@ def identification_jacobian(
     # frame's, not the legs').
     # Only those columns of m_p get tangents (the tracker's Jacobian at N = 200: 2.8 -> 2.5 ms);
     # ``spread`` puts each in its place, and the zero column appended to them everywhere else.
-    pose_columns = np.flatnonzero(
-        _flat_entries_used(
-            lambda x, p: predicted_reading(manipulator, measurement, x, p), manipulator.home_configuration(), params
-        )[index]
-    )
+    def readings(x, p):
+        reading = predicted_reading(manipulator, measurement, x, p)
+        if observed is None:
+            return reading
+        return jnp.concatenate([reading, observed(manipulator.platform_pose(x, p))])
+
+    pose_columns = np.flatnonzero(_flat_entries_used(readings, manipulator.home_configuration(), params)[index])
     spread = np.full(index.size, pose_columns.size)
     spread[pose_columns] = np.arange(pose_columns.size)
     in_pose_columns = _with_entries(selected, pose_columns)
@@ -188,7 +197,7 @@ def identification_jacobian(
             return manipulator.constraint(x, q, at(chosen))
 
         def measured(x, chosen):
-            return predicted_reading(manipulator, measurement, x, at(chosen))
+            return readings(x, at(chosen))
 
         loops_x = jax.jacfwd(loops, argnums=0)(configuration, selected)
         loops_p = jax.jacfwd(loops, argnums=1)(configuration, selected)
@@ -202,4 +211,6 @@ def identification_jacobian(
         return jac, reading_at_pose(manipulator, measurement, fk.pose, params), fk.converged, configuration
 
     jac, prediction, converged, configuration = jax.vmap(one)(actuators, initial_configurations)
-    return IdentificationJacobian(jac, prediction, converged, jax.lax.stop_gradient(configuration))
+    dof = measurement.dof
+    return IdentificationJacobian(jac[:, :dof], prediction, converged, jax.lax.stop_gradient(configuration),
+                                  None if observed is None else jac[:, dof:])

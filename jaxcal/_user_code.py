@@ -1,4 +1,5 @@
-"""Classes written outside jaxcal: ``path/to/file.py:ClassName`` or ``package.module:ClassName``.
+"""Code written outside jaxcal: ``path/to/file.py:ClassName`` or ``package.module:ClassName`` (and
+``...:function`` for a function).
 
 :func:`load_user_class` is how :func:`jaxcal.get_model` and
 :func:`jaxcal.measurements.get_measurement` find a user's manipulator or instrument; every
@@ -37,6 +38,20 @@ def load_user_class(name: str, base: type, what: str, example: str) -> type:
     if not (isinstance(cls, type) and issubclass(cls, base)):
         raise JaxcalInputError(f"{what} {name!r}: {class_name} is not a subclass of jaxcal.{base.__name__}")
     return cls
+
+
+def load_user_function(name: str, what: str, example: str):
+    """The function ``name`` (``path/to/file.py:function`` or ``package.module:function``);
+    ``what`` and ``example`` word the errors as for :func:`load_user_class`."""
+    source, _, function_name = name.rpartition(":")
+    if not source or not function_name.isidentifier():
+        raise JaxcalInputError(f"{what} {name!r}: expected path/to/{example}:function or package.module:function")
+    is_file = source.endswith(".py") or "/" in source or os.sep in source
+    module = _load_file(source, what) if is_file else _import_module(source, what)
+    function = getattr(module, function_name, None)
+    if not callable(function) or isinstance(function, type):
+        raise JaxcalInputError(f"{what} {name!r}: {source} has no function {function_name!r}")
+    return function
 
 
 def construct(cls: type, name: str, what: str):

@@ -123,8 +123,10 @@ def test_every_method_shares_the_identification_program(measurement_files, capsy
 
 
 #: Programs of the other commands on the 3-PRS, from a cleared cache (measured when set:
-#: simulate 7, evaluate 3, compensate 4, export 4, design poses 13).
-COMMAND_BUDGET = {"simulate": 8, "evaluate": 4, "compensate": 5, "export": 5, "design poses": 15}
+#: simulate 7, evaluate 3, compensate 4, export 4, design poses 7 (the exchange plan) and 8 with
+#: gradient steps).
+COMMAND_BUDGET = {"simulate": 8, "evaluate": 4, "compensate": 5, "export": 5, "design poses": 8,
+                  "design poses --steps": 9}
 
 
 def test_the_other_commands_build_few_programs(measurement_files, capsys):
@@ -144,8 +146,10 @@ def test_the_other_commands_build_few_programs(measurement_files, capsys):
         "compensate": ["compensate", "--model", "3prs", "--params", calibrated, "--targets", targets,
                        "--out", folder / "commands.csv"],
         "export": ["export", "--model", "3prs", "--params", calibrated, "--grid", 4, "--out", folder / "table.csv"],
-        "design poses": ["design", "poses", "--model", "3prs", "--dof", "6", "--poses", 11, "--steps", 3,
-                         "--starts", 2, "--out", folder / "plan.csv"],
+        "design poses": ["design", "poses", "--model", "3prs", "--dof", "6", "--poses", 11, "--starts", 2,
+                         "--out", folder / "plan.csv"],
+        "design poses --steps": ["design", "poses", "--model", "3prs", "--dof", "6", "--poses", 12, "--steps", 3,
+                                 "--starts", 2, "--out", folder / "plan-steps.csv"],
     }
     counts = {}
     for name, argv in flows.items():

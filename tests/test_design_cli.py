@@ -82,3 +82,46 @@ def test_bad_input(plan, tmp_path, capsys):
     outside.write_text("\n".join(lines))
     _refused(capsys, tmp_path, *simulate, "--model", "3prs", "--plan", outside, match="outside the output range")
     _refused(capsys, tmp_path, *simulate, "--model", "3prs", "--plan", path, "--poses", 5, match="exclude")
+
+
+def test_design_poses_under_a_campaigns_constraints(tmp_path, capsys):
+    import os
+
+    import numpy as np
+
+    import jaxcal
+    from jaxcal import design
+
+    sight = os.path.join(os.path.dirname(__file__), "..", "docs", "examples", "laser_tracker_sight.py")
+    home = tmp_path / "home.csv"
+    home.write_text("z[m],alpha[rad],beta[rad]\n-0.33,0.0,0.0\n")
+    out = tmp_path / "plan.csv"
+    code, stdout, err = run_cli(capsys, "design", "poses", "--model", "3prs", "--dof", "5", "--poses", 8,
+                                "--include", home, "--stroke-margin", 0.01, "--min-separation", 0.2,
+                                "--visible", f"{sight}:visible", "--starts", 2, "--out", out, "--json")
+    assert code == 0, err
+    robot = jaxcal.get_model("3prs")
+    tasks, metadata = design.read_plan(str(out), robot)
+    assert metadata["min_separation"] == "0.2" and metadata["include"] == str(home)
+    np.testing.assert_allclose(tasks[0], [-0.33, 0.0, 0.0], atol=1e-15)
+    problem = design.design_problem(robot, dof=5)
+    rows = design.pose_rows(problem, tasks)
+    lower, upper = (np.asarray(b) for b in robot.stroke_bounds)
+    assert np.all(rows.actuators[1:] >= lower + 0.01) and np.all(rows.actuators[1:] <= upper - 0.01)
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("laser_tracker_sight", sight)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert np.all(module.visible(rows.poses[1:]))
+    low, high = (np.asarray(b) for b in robot.output_range_bounds)
+    fractions = (np.asarray(tasks) - low) / (high - low)
+    assert np.all(np.max(np.abs(fractions[:, None] - fractions[None]), axis=-1) + np.eye(8) >= 0.2 - 1e-12)
+    # The gradient steps cannot keep these constraints; a missing function is named.
+    for extra, message in ((["--steps", 3, "--min-separation", 0.2], "steps=0"),
+                           (["--visible", f"{tmp_path}/none.py:visible"], "not found"),
+                           (["--visible", f"{sight}:seen"], "no function 'seen'")):
+        code, _, err = run_cli(capsys, "design", "poses", "--model", "3prs", "--dof", "5", "--poses", 8,
+                               *extra, "--out", tmp_path / "other.csv")
+        assert code == 2 and message in err, err
+        assert not (tmp_path / "other.csv").exists()

@@ -1,5 +1,6 @@
-"""Plan optimisation (optax, K starts in one call) and the discrete baseline (greedy + exchange
-from a candidate grid): better than random plans, and never infeasible."""
+"""Plan optimisation (projected Adam from the exchange plan and K random plans, in one call) and
+the discrete baseline (greedy + exchange from a candidate grid): better than random plans, never
+worse than the exchange plan, never infeasible."""
 
 import jax
 import jax.numpy as jnp
@@ -24,15 +25,74 @@ def _feasible(robot, tasks):
 def test_optimised_plan_beats_random_plans(problem, criterion):
     robot = problem.manipulator
     result = design.optimise_plan(problem, 8, criterion, steps=25, starts=3, key=jax.random.PRNGKey(1))
-    assert result.start_tasks.shape == (3, 8, 3) and result.plans.shape == (3, 8, 3)
-    assert result.history.shape == (26, 3) and np.all(np.isfinite(result.history))
+    # The exchange plan and the three random ones.
+    assert result.start_tasks.shape == (4, 8, 3) and result.plans.shape == (4, 8, 3)
+    assert result.history.shape == (26, 4) and np.all(np.isfinite(result.history))
+    np.testing.assert_array_equal(result.start_tasks[0], design.exchange_plan(problem, 8, criterion).tasks)
     sign = 1.0 if result.higher_is_better else -1.0
     assert sign * float(result.value) > sign * float(result.random_best)
+    assert sign * float(result.value) >= sign * float(result.exchange_value) * (1 - 1e-12 * sign)
     # Every start improved on itself, and the reported value is the plan's.
-    assert np.all(sign * np.asarray(result.values) >= sign * np.asarray(result.start_values))
+    assert np.all(sign * np.asarray(result.values) >= sign * np.asarray(result.start_values) - 1e-12)
     np.testing.assert_allclose(result.value, design.plan_criterion(problem, criterion, result.tasks), rtol=1e-10)
     for plan in result.plans:
         assert _feasible(robot, plan)
+    ik = jaxcal.inverse_kinematics(robot, robot.nominal_parameters(), result.tasks)
+    np.testing.assert_allclose(result.actuators, ik.actuators, atol=1e-12)
+
+
+def test_projected_steps_keep_poses_on_the_limits(problem):
+    # The exchange plan of the 3-PRS has most coordinates on a limit of the output range: the
+    # projection keeps the optimised plan inside the range, with poses still on its limits
+    # (a sigmoid could only approach them).
+    robot = problem.manipulator
+    lower, upper = (np.asarray(b) for b in robot.output_range_bounds)
+    result = design.optimise_plan(problem, 8, "d", steps=25, starts=0)
+    tasks = np.asarray(result.tasks)
+    assert np.all(tasks >= lower) and np.all(tasks <= upper)
+    assert np.mean((tasks == lower) | (tasks == upper)) > 0.5
+    assert float(result.value) >= float(result.exchange_value) - 1e-12
+
+
+def test_no_steps_is_the_best_start(problem):
+    result = design.optimise_plan(problem, 8, "d", steps=0, starts=2, key=jax.random.PRNGKey(3))
+    assert result.history.shape == (1, 3)
+    np.testing.assert_allclose(result.value, np.max(result.start_values), rtol=0)
+    np.testing.assert_allclose(result.value, design.plan_criterion(problem, "d", result.tasks), rtol=1e-10)
+
+
+def test_rows_in_chunks_are_the_plan_jacobian(problem):
+    # More poses than the problem has targets (27): three chunks of one program, the last
+    # padded, give the rows and indices a single evaluation of the plan gives.
+    robot = problem.manipulator
+    tasks = jaxcal.sample_tasks(robot, jax.random.PRNGKey(2), 61)
+    rows = design.pose_rows(problem, tasks.reshape(1, 61, 3))
+    assert rows.blocks.shape == (1, 61, 5, problem.n_identified) and rows.reached.shape == (1, 61)
+    assert bool(np.all(rows.reached))
+    np.testing.assert_allclose(rows.blocks[0].reshape(-1, problem.n_identified), design.plan_jacobian(problem, tasks),
+                               rtol=1e-12, atol=1e-12)
+    ik = jaxcal.inverse_kinematics(robot, robot.nominal_parameters(), tasks)
+    np.testing.assert_allclose(rows.actuators[0], ik.actuators, atol=1e-12)
+    chunked = design.indices_of_rows(problem, rows.blocks)
+    whole = design.plan_indices(problem, tasks)
+    for name in ("o1", "o3", "d", "a", "error"):
+        np.testing.assert_allclose(chunked.value(name)[0], whole.value(name), rtol=1e-10)
+
+
+def test_exchange_plan_is_a_local_optimum_of_d(problem):
+    # No single swap of a plan pose for a candidate outside the plan increases log det(J^T J),
+    # checked by brute force (NumPy) against the determinant lemma the exchange ranks with.
+    selection = design.exchange_plan(problem, 8, "d")
+    blocks = design.pose_rows(problem, problem.targets).blocks
+    information = np.einsum("cri,crj->cij", blocks, blocks)
+    chosen = [int(i) for i in np.asarray(selection.indices)]
+    total = information[chosen].sum(axis=0)
+    best = np.linalg.slogdet(total)[1]
+    # log det of J^T J squares the condition number (J's SVD gives the reported value): 1e-9.
+    np.testing.assert_allclose(best, selection.value, rtol=1e-8)
+    for i in chosen:
+        for c in set(range(len(information))) - set(chosen):
+            assert np.linalg.slogdet(total - information[i] + information[c])[1] <= best + 1e-8 * abs(best)
 
 
 def test_exchange_plan_from_the_grid(problem):
@@ -55,10 +115,53 @@ def test_bad_arguments(problem):
         design.exchange_plan(problem, 3, "d")
 
 
-def test_reparameterisation_round_trip(problem):
+def test_random_starts_need_a_key(problem):
+    with pytest.raises(jaxcal.JaxcalInputError, match="key"):
+        design.optimise_plan(problem, 8, "d", steps=0, starts=2)
+
+
+def test_the_plan_obeys_a_campaigns_constraints(problem):
+    # A home pose to include, a stroke margin, a minimum separation and a line of sight: the
+    # exchange plan contains the home pose first, and every other pose keeps the margin, the
+    # separation and the sight; a plan without them is better on D (the constraints bind).
     robot = problem.manipulator
-    tasks = jaxcal.sample_tasks(robot, jax.random.PRNGKey(0), 5)
-    np.testing.assert_allclose(design.tasks_from_logits(robot, design.logits_from_tasks(robot, tasks)), tasks, atol=1e-12)
-    # Any logits land inside the output range.
-    inside = design.tasks_from_logits(robot, 30.0 * jax.random.normal(jax.random.PRNGKey(1), (50, 3)))
-    assert bool(jnp.all(jaxcal.within_output_range(robot, inside)))
+    home = np.array([[-0.33, 0.0, 0.0]])
+    lower, upper = (np.asarray(b) for b in robot.stroke_bounds)
+    low, high = (np.asarray(b) for b in robot.output_range_bounds)
+
+    def visible(poses):  # only poses whose tool tilts towards +x (beta >= 0)
+        assert poses.shape[1] == 6
+        return poses[:, 4] >= -1e-12
+
+    free = design.exchange_plan(problem, 8, "d")
+    bound = design.exchange_plan(problem, 8, "d", include=home, stroke_margin=0.02, min_separation=0.4,
+                                 visible=visible)
+    tasks = np.asarray(bound.tasks)
+    np.testing.assert_array_equal(tasks[0], home[0])
+    rows = design.pose_rows(problem, tasks)
+    assert np.all(rows.actuators[1:] >= lower + 0.02) and np.all(rows.actuators[1:] <= upper - 0.02)
+    assert np.all(visible(rows.poses[1:]))
+    fractions = (tasks - low) / (high - low)
+    apart = np.max(np.abs(fractions[:, None] - fractions[None]), axis=-1) + np.eye(8)
+    assert np.all(apart >= 0.4 - 1e-12)
+    assert float(bound.value) < float(free.value)
+    # The same through optimise_plan (no gradient steps with these constraints).
+    result = design.optimise_plan(problem, 8, "d", steps=0, starts=0, include=home, stroke_margin=0.02,
+                                  min_separation=0.4, visible=visible)
+    np.testing.assert_array_equal(result.tasks, tasks)
+    with pytest.raises(jaxcal.JaxcalInputError, match="steps=0"):
+        design.optimise_plan(problem, 8, "d", steps=5, starts=0, min_separation=0.4)
+    with pytest.raises(jaxcal.JaxcalInputError, match="constraints leave"):
+        design.exchange_plan(problem, 8, "d", stroke_margin=0.2)
+    with pytest.raises(jaxcal.JaxcalInputError, match="min_separation"):
+        design.exchange_plan(problem, 9, "d", min_separation=0.9)  # only the 8 corners are 0.9 apart
+    with pytest.raises(jaxcal.JaxcalInputError, match="visibility function"):
+        design.exchange_plan(problem, 8, "d", visible=lambda poses: poses[:, 0])
+
+
+def test_included_poses_stay_through_the_gradient_steps(problem):
+    home = np.array([[-0.33, 0.0, 0.0], [-0.31, 0.1, -0.1]])
+    result = design.optimise_plan(problem, 8, "d", steps=10, starts=1, key=jax.random.PRNGKey(4), include=home)
+    for plan in (result.plans, result.start_tasks):
+        np.testing.assert_array_equal(np.asarray(plan)[:, :2], np.broadcast_to(home, (2, 2, 3)))
+    assert float(result.value) >= float(result.exchange_value) - 1e-12

@@ -19,9 +19,11 @@ def add_parsers(command, model_option) -> None:
     p = command("design", "design studies: measurement plans and structure dimensions by gradient")
     sub = p.add_subparsers(dest="design_command", required=True, metavar="STUDY")
     poses = sub.add_parser(
-        "poses", help="optimise a measurement plan of N poses for an index (optax, K starts)",
-        description="Optimise a measurement plan of N poses in the output range for a criterion, "
-        "from K random starts, and compare it with random plans of the same size.",
+        "poses", help="a measurement plan of N poses for an index (greedy + exchange; optional gradient steps)",
+        description="Choose a measurement plan of N poses in the output range for a criterion: greedy + "
+        "exchange over the grid of candidate poses the predicted error is evaluated on, then, with --steps, "
+        "projected Adam steps in continuous task space from that plan and from K random plans; compared with "
+        "K random plans of the same size.",
     )
     poses.add_argument("--json", action="store_true", help="print JSON on stdout")
     model_option(poses)
@@ -30,9 +32,19 @@ def add_parsers(command, model_option) -> None:
                        "wherever the machine touches): the plan for its readings, its unknowns identified with the geometry")
     poses.add_argument("--poses", type=int, required=True, help="N, poses in the plan")
     poses.add_argument("--criterion", default="d", help=f"one of {', '.join(CRITERIA)} (d)")
-    poses.add_argument("--steps", type=int, default=200, help="optimiser steps (200)")
-    poses.add_argument("--starts", type=int, default=8, help="random starts K (8)")
+    poses.add_argument("--steps", type=int, default=0,
+                       help="gradient steps from the exchange plan and the random plans (0: the exchange plan)")
+    poses.add_argument("--starts", type=int, default=8, help="random plans K, compared with and started from (8)")
     poses.add_argument("--seed", type=int, default=0, help="PRNG seed of the starts and the Monte Carlo (0)")
+    poses.add_argument("--include", metavar="PLAN.csv",
+                       help="poses the plan must contain (home, fixtures): a plan file's task coordinates")
+    poses.add_argument("--stroke-margin", type=float, default=0.0, metavar="M",
+                       help="keep every command at least M (m, or rad for a rotary actuator) inside the stroke (0)")
+    poses.add_argument("--min-separation", type=float, default=0.0, metavar="F",
+                       help="every two poses differ in some task coordinate by at least F of its range (0)")
+    poses.add_argument("--visible", metavar="path.py:function",
+                       help="the instrument's line of sight or reach: a function of the platform poses (C, 6; m, rad) "
+                       "returning (C,) booleans")
     poses.add_argument("--validate", type=int, default=0, metavar="T",
                        help="Monte Carlo of T >= 50 calibrations with the plan and with random plans (0: none)")
     poses.add_argument("--out", required=True, help="plan CSV to write")
@@ -86,7 +98,7 @@ def design_poses(args) -> None:
 
     from .. import design
     from .._io import check_output_path
-    from .._kinematics import inverse_kinematics
+    from .._user_code import load_user_function
 
     manipulator = model(args)
     criterion = _criterion(args.criterion)
@@ -94,6 +106,10 @@ def design_poses(args) -> None:
     for option, least in (("steps", 0), ("starts", 1)):
         if getattr(args, option) < least:
             raise JaxcalInputError(f"--{option} must be at least {least}, got {getattr(args, option)}")
+    if not args.stroke_margin >= 0:
+        raise JaxcalInputError(f"--stroke-margin must be at least 0 (m or rad), got {args.stroke_margin}")
+    if not 0 <= args.min_separation <= 1:
+        raise JaxcalInputError(f"--min-separation is a fraction of the output range in [0, 1], got {args.min_separation}")
     if args.validate and args.validate < 50:
         raise JaxcalInputError(f"--validate takes T >= 50 trials, got {args.validate}")
     given, text = instrument(args)
@@ -110,12 +126,16 @@ def design_poses(args) -> None:
     problem = (design.design_problem(manipulator, dof=args.dof) if given is None
                else design.design_problem(robot, measurement=given))
     optimisation_key, validation_key = keys_from_seed(args.seed)
-    result = design.optimise_plan(problem, args.poses, args.criterion, args.steps, args.starts, optimisation_key)
-    ik = inverse_kinematics(manipulator, nominal_parameters_of(manipulator), result.tasks)
-    if not bool(np.all(np.asarray(ik.converged) & np.asarray(ik.within_stroke))):
+    include = None if args.include is None else design.read_plan(args.include, manipulator)[0]
+    visible = None if args.visible is None else load_user_function(args.visible, "visibility function", "sight.py")
+    result = design.optimise_plan(problem, args.poses, args.criterion, args.steps, args.starts, optimisation_key,
+                                  include=include, stroke_margin=args.stroke_margin,
+                                  min_separation=args.min_separation, visible=visible)
+    if not bool(np.all(design.pose_rows(problem, result.tasks).reached)):
         raise ComputationFailed("the optimised plan has a pose the nominal inverse kinematics does not reach")
+    candidates = len(design.default_candidates(problem, args.poses))
     optimised = result.indices
-    random_index = jax.tree_util.tree_map(lambda a: a[0], result.start_indices)
+    random_index = jax.tree_util.tree_map(lambda a: a[1], result.start_indices)
     payload = {
         "model": manipulator.name,
         "dof": problem.measurement.dof,
@@ -126,11 +146,13 @@ def design_poses(args) -> None:
         "title": criterion.title,
         "unit": criterion.unit,
         "higher_is_better": criterion.higher_is_better,
-        "initial": float(result.start_values[0]),
+        "initial": float(result.random_values[0]),
         "random_median": float(result.random_median),
         "random_best": float(result.random_best),
+        "exchange": float(result.exchange_value),
+        "candidates": candidates,
         "optimised": float(result.value),
-        "random_values": [float(v) for v in np.asarray(result.start_values)],
+        "random_values": [float(v) for v in np.asarray(result.random_values)],
         "optimised_values": [float(v) for v in np.asarray(result.values)],
         "steps": args.steps,
         "starts": args.starts,
@@ -144,17 +166,23 @@ def design_poses(args) -> None:
         payload["validation"] = _validate(problem, result.tasks, args.poses, args.validate, validation_key)
     metadata = {"dof": problem.measurement.dof, **({} if given is None else {"measurement": text}),
                 "criterion": args.criterion, "value": repr(float(result.value)),
-                "steps": args.steps, "starts": args.starts, "seed": args.seed}
-    design.write_plan(args.out, manipulator, result.tasks, ik.actuators, metadata, args.force)
+                "steps": args.steps, "starts": args.starts, "seed": args.seed,
+                **({"include": args.include} if args.include else {}),
+                **({"stroke_margin": args.stroke_margin} if args.stroke_margin else {}),
+                **({"min_separation": args.min_separation} if args.min_separation else {}),
+                **({"visible": args.visible} if args.visible else {})}
+    design.write_plan(args.out, manipulator, result.tasks, result.actuators, metadata, args.force)
     better = "higher" if criterion.higher_is_better else "lower"
     lines = [
         f"{args.criterion} ({criterion.title}; {better} is better) of plans of {args.poses} poses of "
         f"{manipulator.name} ({describe(problem.measurement)}, {problem.n_identified} identified parameters):",
-        f"  a random plan      {result.start_values[0]:.6g}",
-        f"  best of {args.starts} random  {result.random_best:.6g}",
-        f"  optimised          {result.value:.6g}  ({args.steps} Adam steps from each start)",
+        f"  a random plan              {result.random_values[0]:.6g}",
+        f"  best of {args.starts} random plans    {result.random_best:.6g}",
+        f"  exchange ({candidates} candidates) {result.exchange_value:.6g}",
+        *([f"  optimised                  {result.value:.6g}  ({args.steps} projected Adam steps from the "
+           f"exchange plan and the {args.starts} random plans)"] if args.steps else []),
         f"  predicted position error after calibration (max over the output range): random "
-        f"{float(random_index.predicted.max_position) * 1e6:.3f} um, optimised "
+        f"{float(random_index.predicted.max_position) * 1e6:.3f} um, this plan "
         f"{float(optimised.predicted.max_position) * 1e6:.3f} um",
     ]
     if args.validate:

@@ -1,27 +1,28 @@
 """Design studies by differentiation: where to measure, and what to build."""
 
-from ._design_problem import DesignProblem, design_problem, plan_jacobian, with_geometry
+from ._design_problem import (
+    DesignProblem,
+    PoseRows,
+    check_plan_size,
+    design_problem,
+    plan_jacobian,
+    pose_rows,
+    with_geometry,
+)
 from ._indices import (
     CRITERIA,
     Criterion,
     PlanIndices,
     PredictedError,
+    indices_of_rows,
     plan_criterion,
     plan_indices,
     plan_loss,
     predicted_error,
 )
 from .._io import plan_csv, read_plan, write_plan
-from ._plans import (
-    PlanOptimisation,
-    check_plan_size,
-    logits_from_tasks,
-    optimise_plan,
-    plan_feasibility,
-    random_plans,
-    tasks_from_logits,
-)
-from ._selection import PlanSelection, exchange_plan
+from ._plans import PlanOptimisation, optimise_plan, plan_feasibility, random_plans
+from ._selection import PlanSelection, default_candidates, exchange_plan
 from ._structure import (
     DESIGN_DIMENSIONS,
     DesignMap,
@@ -56,17 +57,19 @@ __all__ = [
     "PlanMonteCarlo",
     "PlanOptimisation",
     "PlanSelection",
+    "PoseRows",
     "PredictedError",
     "StructureGradient",
     "StructureOptimisation",
     "ValidationSettings",
     "check_plan_size",
+    "default_candidates",
     "design_dimensions",
     "design_map",
     "design_problem",
     "error_distribution",
     "exchange_plan",
-    "logits_from_tasks",
+    "indices_of_rows",
     "measurements_at",
     "optimise_plan",
     "optimise_structure",
@@ -76,13 +79,13 @@ __all__ = [
     "plan_indices",
     "plan_jacobian",
     "plan_loss",
+    "pose_rows",
     "poses_to_match",
     "predicted_error",
     "random_plans",
     "read_plan",
     "structure_gradient",
     "structure_loss",
-    "tasks_from_logits",
     "validate_plan",
     "with_dimensions",
     "with_geometry",

@@ -38,6 +38,8 @@ identified parameters, ``target_jacobian`` (M, 6, n), are the *task Jacobian* th
 covariance is propagated through (:func:`jaxcal.design.predicted_error`).
 """
 
+from typing import NamedTuple
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -107,16 +109,10 @@ def _tool_frame(manipulator, params, actuators, start, tool_point):
     return jnp.concatenate([pose[:3] + rotation @ tool_point, rotation[:, 2]])
 
 
-@eqx.filter_jit
-def tool_frame_jacobian(manipulator, params, identified: tuple, targets, tool_point):
-    """(M, 6, n) derivatives of the tool point position and tool axis at the targets (M, n_task)
-    with respect to the identified flat parameters (SI units), at the geometry ``params``;
-    the actuator commands are the inverse kinematics of ``params``, held fixed (the controller's
-    commands), and forward kinematics is differentiated implicitly."""
+def _tool_frame_rows(manipulator, params, identified: tuple, ik, tool_point):
     flat, unflatten = flatten_parameters(params)
     index = jnp.asarray(identified)
     point = jnp.asarray(tool_point, dtype=jnp.float64)
-    ik = inverse_kinematics(manipulator, params, targets)
 
     def one(q, start):
         def frame(selected):
@@ -128,17 +124,110 @@ def tool_frame_jacobian(manipulator, params, identified: tuple, targets, tool_po
 
 
 @eqx.filter_jit
+def tool_frame_jacobian(manipulator, params, identified: tuple, targets, tool_point):
+    """(M, 6, n) derivatives of the tool point position and tool axis at the targets (M, n_task)
+    with respect to the identified flat parameters (SI units), at the geometry ``params``;
+    the actuator commands are the inverse kinematics of ``params``, held fixed (the controller's
+    commands), and forward kinematics is differentiated implicitly."""
+    ik = inverse_kinematics(manipulator, params, targets)
+    return _tool_frame_rows(manipulator, params, identified, ik, tool_point)
+
+
+def plan_rows(manipulator, params, measurement, identified: tuple, tasks):
+    """``(J_w (N * dof, n), reached (N,), actuators (N, n_act))`` at the poses ``tasks``: the
+    weighted identification Jacobian, whether each pose is reached, and its commands by the
+    inverse kinematics of ``params`` (traceable, differentiable in ``tasks`` and ``params``)."""
+    ik = inverse_kinematics(manipulator, params, tasks)
+    start = jax.lax.stop_gradient(ik.configuration)
+    jac = identification_jacobian(manipulator, params, ik.actuators, measurement, identified, start)
+    ok = ik.converged & ik.within_stroke & jac.converged
+    return jac.weighted(measurement), ok, ik.actuators
+
+
+@eqx.filter_jit
 def weighted_plan_jacobian(manipulator, params, measurement, identified: tuple, tasks):
     """``(J_w (N * dof, n), ok (N,))``: the weighted identification Jacobian at the poses
     ``tasks`` (N, n_task), commanded by the inverse kinematics of ``params``, and whether each
     pose is reached (inverse kinematics converged inside the stroke, forward kinematics
     converged). Differentiable with respect to ``tasks`` and ``params`` (to second order
     through the implicit kinematics)."""
+    jacobian, ok, _ = plan_rows(manipulator, params, measurement, identified, tasks)
+    return jacobian, ok
+
+
+def _tool_frame_of_pose(pose, tool_point):
+    rotation = rotation_from_angles(pose[3:])
+    return jnp.concatenate([pose[:3] + rotation @ jnp.asarray(tool_point, dtype=pose.dtype), rotation[:, 2]])
+
+
+@eqx.filter_jit
+def _design_rows(manipulator, params, measurement, identified: tuple, tasks, tool_point):
+    """``(J_w, reached, actuators, platform poses, tool frame Jacobian)`` at the poses ``tasks``, from one
+    identification Jacobian (the tool frame's derivatives share its forward kinematics and
+    loop-closure derivatives): the one compiled program of a design problem, for its
+    reference (the targets) and, in chunks of as many poses, for every candidate and plan
+    evaluated on the host."""
     ik = inverse_kinematics(manipulator, params, tasks)
-    start = jax.lax.stop_gradient(ik.configuration)
-    jac = identification_jacobian(manipulator, params, ik.actuators, measurement, identified, start)
-    ok = ik.converged & ik.within_stroke & jac.converged
-    return jac.weighted(measurement), ok
+    jac = identification_jacobian(manipulator, params, ik.actuators, measurement, identified,
+                                  jax.lax.stop_gradient(ik.configuration),
+                                  observed=lambda pose: _tool_frame_of_pose(pose, tool_point))
+    reached = ik.converged & ik.within_stroke & jac.converged
+    return jac.weighted(measurement), reached, ik.actuators, ik.pose, jac.observed_jacobian
+
+
+class PoseRows(NamedTuple):
+    """Result of :func:`pose_rows` (P poses): `blocks` (P, dof, n) the design Jacobian's rows
+    of each pose (``J_w / d``, grouped by pose); `reached` (P,) whether the nominal machine
+    reaches it (inverse kinematics converged inside the stroke, in the working mode, forward
+    kinematics converged); `actuators` (P, n_act) the commands of the nominal inverse
+    kinematics (m or rad); `poses` (P, 6) the nominal machine's platform pose there (x, y, z
+    in m, alpha, beta, gamma in rad)."""
+
+    blocks: np.ndarray
+    reached: np.ndarray
+    actuators: np.ndarray
+    poses: np.ndarray
+
+
+def pose_rows(problem: DesignProblem, tasks) -> PoseRows:
+    """The design Jacobian's rows, reachability and commands of the poses ``tasks``
+    (..., n_task), on the host, as :class:`PoseRows` with the leading axes of ``tasks``.
+
+    Computed in chunks of as many poses as the problem has targets (the last one padded
+    with the first target), so that every pose set of a design study, whatever its size, is
+    evaluated by the one compiled program that built the problem."""
+    tasks = np.asarray(tasks, dtype=np.float64)
+    n_task = len(problem.manipulator.task_components)
+    if tasks.ndim < 1 or tasks.shape[-1] != n_task:
+        raise JaxcalInputError(f"poses must have shape (..., {n_task}), got {tasks.shape}")
+    lead, flat = tasks.shape[:-1], tasks.reshape(-1, n_task)
+    size = problem.targets.shape[0]
+    padded = np.concatenate([flat, np.broadcast_to(np.asarray(problem.targets)[:1], (-len(flat) % size, n_task))])
+    point = _target_point(problem.measurement, problem.manipulator)
+    pieces = [jax.device_get(_design_rows(problem.manipulator, problem.params, problem.measurement, problem.identified,
+                                          padded[i:i + size], point)[:4])
+              for i in range(0, len(padded), size)]
+    dof, n, count = problem.measurement.dof, problem.n_identified, len(flat)
+    jacobian, reached, actuators, poses = (np.concatenate(part) for part in zip(*pieces))
+    blocks = jacobian.reshape(-1, dof, n)[:count] / np.asarray(problem.column_scale)
+    return PoseRows(blocks.reshape(*lead, dof, n), reached[:count].reshape(lead),
+                    actuators[:count].reshape(*lead, -1), poses[:count].reshape(*lead, 6))
+
+
+def check_plan_size(problem: DesignProblem, n_poses) -> int:
+    """``n_poses`` as an int, or a clear error when its rows cannot determine the identified
+    parameters (the message names the minimum)."""
+    if isinstance(n_poses, bool) or not isinstance(n_poses, (int, np.integer)):
+        raise JaxcalInputError(f"the number of poses must be a whole number, got {n_poses!r}")
+    minimum = problem.minimum_poses
+    if n_poses < minimum:
+        dof = problem.measurement.dof
+        raise JaxcalInputError(
+            f"a plan of {n_poses} poses gives {n_poses * dof} measured rows ({dof}-DOF), fewer than the "
+            f"{problem.n_identified} identified parameters of {problem.manipulator.name}: at least "
+            f"{minimum} poses are needed"
+        )
+    return int(n_poses)
 
 
 def plan_jacobian(problem: DesignProblem, tasks):
@@ -226,13 +315,12 @@ def design_problem(
         raise JaxcalInputError("targets must be a batch (M, n_task)")
     params = nominal_parameters_of(manipulator)
     # The checks and the column scale on the host: no program of their own.
-    reference, ok = jax.device_get(weighted_plan_jacobian(manipulator, params, measurement, index, targets))
+    reference, ok, _, _, target_jacobian = jax.device_get(
+        _design_rows(manipulator, params, measurement, index, targets, _target_point(measurement, manipulator)))
     if not np.all(ok):
         raise JaxcalInputError(f"the kinematics of {manipulator.name} fail at some target of the output range")
     scale = np.linalg.norm(reference, axis=0) / np.sqrt(targets.shape[0])
     if not np.all(scale > 0):
         raise JaxcalInputError("an identified parameter has no effect at any target: it cannot be identified")
-    problem = DesignProblem(
-        manipulator, measurement, index, params, device_array(scale), targets, device_array(np.zeros((0, 6, len(index))))
-    )
-    return with_geometry(problem, manipulator)
+    return DesignProblem(manipulator, measurement, index, params, device_array(scale), targets,
+                         device_array(target_jacobian))

@@ -161,8 +161,11 @@ class PlanIndices(eqx.Module):
 
 def spectral_indices(problem: DesignProblem, singular_values, right_singular_vectors, n_rows) -> PlanIndices:
     """Every index from the singular values ``s`` (n,, descending), the right singular
-    vectors ``V^T`` (n, n) and the number of rows of a design Jacobian of ``problem``."""
+    vectors ``V^T`` (n, n) and the number of rows of a design Jacobian of ``problem``; without
+    the vectors (None), every index but the predicted error (``predicted`` is None)."""
     s = singular_values
+    predicted = (None if right_singular_vectors is None else
+                 error_from_spectrum(s, right_singular_vectors, problem.target_jacobian, problem.column_scale))
     return PlanIndices(
         observability_o1(s, n_rows),
         observability_o2(s),
@@ -171,7 +174,7 @@ def spectral_indices(problem: DesignProblem, singular_values, right_singular_vec
         observability_o5(s),
         d_optimality(s),
         a_optimality(s),
-        error_from_spectrum(s, right_singular_vectors, problem.target_jacobian, problem.column_scale),
+        predicted,
         s,
         s[0] / s[-1],
     )
@@ -185,6 +188,20 @@ def plan_indices(problem: DesignProblem, tasks) -> PlanIndices:
     jacobian = plan_jacobian(problem, tasks)
     _, s, vt = jnp.linalg.svd(jacobian, full_matrices=False)
     return spectral_indices(problem, s, vt, jacobian.shape[0])
+
+
+@eqx.filter_jit
+def indices_of_rows(problem: DesignProblem, blocks) -> PlanIndices:
+    """Every index of K plans from their design Jacobian rows ``blocks`` (K, N, dof, n) (those
+    of :func:`jaxcal.design.pose_rows`): the same numbers as :func:`plan_indices`, with fields
+    of leading axis K, without evaluating the kinematics again."""
+
+    def one(rows):
+        jacobian = rows.reshape(-1, rows.shape[-1])
+        _, s, vt = jnp.linalg.svd(jacobian, full_matrices=False)
+        return spectral_indices(problem, s, vt, jacobian.shape[0])
+
+    return jax.vmap(one)(jnp.asarray(blocks))
 
 
 class Criterion(NamedTuple):
