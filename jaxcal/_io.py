@@ -127,10 +127,14 @@ def _check_parent(path: str) -> str:
     return directory
 
 
-def check_output_path(path: str, force: bool = False) -> None:
+def check_output_path(path: str, force: bool = False, inputs: tuple = ()) -> None:
     """Refuse, before any computation, an output path that cannot be written: a directory, a
-    missing or unwritable directory, or an existing file without ``force``."""
+    missing or unwritable directory, an existing file without ``force``, or one of the
+    command's ``inputs`` (never overwritten, ``force`` or not)."""
     path = os.fspath(path)
+    for given in inputs:
+        if os.path.exists(path) and os.path.exists(given) and os.path.samefile(path, given):
+            raise JaxcalInputError(f"cannot write {path}: it is the input {os.fspath(given)}")
     if os.path.isdir(path):
         raise JaxcalInputError(f"cannot write {path}: it is a directory")
     if os.path.lexists(path) and not force:

@@ -125,3 +125,35 @@ def test_design_poses_under_a_campaigns_constraints(tmp_path, capsys):
                                *extra, "--out", tmp_path / "other.csv")
         assert code == 2 and message in err, err
         assert not (tmp_path / "other.csv").exists()
+
+
+def test_design_next_plans_the_following_poses(tmp_path, capsys):
+    import numpy as np
+
+    import jaxcal
+    from jaxcal import design
+
+    measured, truth = tmp_path / "m.csv", tmp_path / "t.json"
+    code, _, err = run_cli(capsys, "simulate", "--model", "3prs", "--dof", "5", "--poses", 6, "--seed", 3,
+                           "--out", measured, "--truth", truth)
+    assert code == 0, err
+    out = tmp_path / "next.csv"
+    code, stdout, err = run_cli(capsys, "design", "next", measured, "--model", "3prs", "--poses", 4,
+                                "--min-separation", 0.1, "--out", out, "--json")
+    assert code == 0, err
+    payload = json.loads(stdout)
+    assert payload["measured_poses"] == 6 and payload["poses"] == 4
+    assert payload["predicted_max_position_m"]["with_next"] < payload["predicted_max_position_m"]["measured"]
+    tasks, metadata = design.read_plan(str(out), jaxcal.get_model("3prs"))
+    assert tasks.shape == (4, 3) and metadata["after"] == str(measured) and metadata["dof"] == "5"
+    # The plan goes on to simulate --plan; the input is never overwritten.
+    code, _, err = run_cli(capsys, "simulate", "--model", "3prs", "--plan", out, "--seed", 4,
+                           "--out", tmp_path / "m2.csv", "--truth", tmp_path / "t2.json")
+    assert code == 0, err
+    before = measured.read_bytes()
+    code, _, err = run_cli(capsys, "design", "next", measured, "--model", "3prs", "--poses", 4, "--out", measured,
+                           "--force")
+    assert code == 2 and "it is the input" in err and measured.read_bytes() == before
+    code, _, err = run_cli(capsys, "design", "next", measured, "--model", "3prs", "--poses", 0, "--out",
+                           tmp_path / "n0.csv")
+    assert code == 2 and "--poses" in err and not (tmp_path / "n0.csv").exists()

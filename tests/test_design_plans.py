@@ -165,3 +165,23 @@ def test_included_poses_stay_through_the_gradient_steps(problem):
     for plan in (result.plans, result.start_tasks):
         np.testing.assert_array_equal(np.asarray(plan)[:, :2], np.broadcast_to(home, (2, 2, 3)))
     assert float(result.value) >= float(result.exchange_value) - 1e-12
+
+
+def test_the_next_poses_add_more_than_random_ones(problem):
+    # Six poses measured so far; the next four chosen by exchange with those six held add more
+    # to D than any of 16 random sets of four (a vmapped batch), and the plan starts with them.
+    robot = problem.manipulator
+    measured = jaxcal.sample_tasks(robot, jax.random.PRNGKey(11), 6)
+    commands = jaxcal.inverse_kinematics(robot, robot.nominal_parameters(), measured).actuators
+    result = design.next_poses(problem, commands, 4, "d")
+    assert result.tasks.shape == (4, 3) and result.actuators.shape == (4, 3)
+    np.testing.assert_allclose(result.measured_tasks, measured, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(result.plan.tasks)[:6], measured, atol=1e-10)
+    assert not np.isfinite(float(result.measured_indices.d_optimality)) or float(
+        result.measured_indices.d_optimality) < float(result.plan.value)
+    extra = design.random_plans(robot, jax.random.PRNGKey(12), 16, 4)
+    plans = np.concatenate([np.broadcast_to(np.asarray(measured), (16, 6, 3)), np.asarray(extra)], axis=1)
+    random_d = np.asarray(design.indices_of_rows(problem, design.pose_rows(problem, plans).blocks).d_optimality)
+    assert float(result.plan.value) > np.max(random_d)
+    with pytest.raises(jaxcal.JaxcalInputError, match="include"):
+        design.next_poses(problem, commands, 4, "d", include=measured)

@@ -38,17 +38,26 @@ def add_parsers(command, model_option) -> None:
     poses.add_argument("--seed", type=int, default=0, help="PRNG seed of the starts and the Monte Carlo (0)")
     poses.add_argument("--include", metavar="PLAN.csv",
                        help="poses the plan must contain (home, fixtures): a plan file's task coordinates")
-    poses.add_argument("--stroke-margin", type=float, default=0.0, metavar="M",
-                       help="keep every command at least M (m, or rad for a rotary actuator) inside the stroke (0)")
-    poses.add_argument("--min-separation", type=float, default=0.0, metavar="F",
-                       help="every two poses differ in some task coordinate by at least F of its range (0)")
-    poses.add_argument("--visible", metavar="path.py:function",
-                       help="the instrument's line of sight or reach: a function of the platform poses (C, 6; m, rad) "
-                       "returning (C,) booleans")
+    _constraint_options(poses)
     poses.add_argument("--validate", type=int, default=0, metavar="T",
                        help="Monte Carlo of T >= 50 calibrations with the plan and with random plans (0: none)")
     poses.add_argument("--out", required=True, help="plan CSV to write")
     poses.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    following = sub.add_parser(
+        "next", help="the next K poses to measure, given a measurement file of the poses measured so far",
+        description="The K poses that add the most to the criterion to the poses of a measurement file (where "
+        "the nominal machine's forward kinematics puts its commands): greedy + exchange over the candidate "
+        "grid, the measured poses held in the plan. Writes them as a plan file for simulate --plan or the "
+        "machine.",
+    )
+    following.add_argument("measurements", help="measurement CSV of the poses measured so far")
+    following.add_argument("--json", action="store_true", help="print JSON on stdout")
+    model_option(following)
+    following.add_argument("--poses", type=int, required=True, help="K, new poses to choose")
+    following.add_argument("--criterion", default="d", help=f"one of {', '.join(CRITERIA)} (d)")
+    _constraint_options(following)
+    following.add_argument("--out", required=True, help="plan CSV of the K new poses to write")
+    following.add_argument("--force", action="store_true", help="overwrite an existing output file")
     structure = sub.add_parser(
         "structure", help="gradient of the predicted error with respect to the design dimensions, and their optimisation",
         description="The predicted error after calibration with a plan optimised at the nominal geometry: its "
@@ -65,6 +74,34 @@ def add_parsers(command, model_option) -> None:
     structure.add_argument("--steps", type=int, default=50, help="structure optimiser steps (50)")
     structure.add_argument("--points-per-axis", type=int, default=4, help="targets per task axis (4)")
     structure.add_argument("--seed", type=int, default=0, help="PRNG seed of the plan's starts (0)")
+
+
+def _constraint_options(parser) -> None:
+    parser.add_argument("--stroke-margin", type=float, default=0.0, metavar="M",
+                        help="keep every command at least M (m, or rad for a rotary actuator) inside the stroke (0)")
+    parser.add_argument("--min-separation", type=float, default=0.0, metavar="F",
+                        help="every two poses differ in some task coordinate by at least F of its range (0)")
+    parser.add_argument("--visible", metavar="path.py:function",
+                        help="the instrument's line of sight or reach: a function of the platform poses (C, 6; m, rad) "
+                        "returning (C,) booleans")
+
+
+def _constraints(args) -> dict:
+    """The exchange plan's constraints of the command line, checked."""
+    from .._user_code import load_user_function
+
+    if not args.stroke_margin >= 0:
+        raise JaxcalInputError(f"--stroke-margin must be at least 0 (m or rad), got {args.stroke_margin}")
+    if not 0 <= args.min_separation <= 1:
+        raise JaxcalInputError(f"--min-separation is a fraction of the output range in [0, 1], got {args.min_separation}")
+    visible = None if args.visible is None else load_user_function(args.visible, "visibility function", "sight.py")
+    return {"stroke_margin": args.stroke_margin, "min_separation": args.min_separation, "visible": visible}
+
+
+def _constraint_metadata(args) -> dict:
+    return {**({"stroke_margin": args.stroke_margin} if args.stroke_margin else {}),
+            **({"min_separation": args.min_separation} if args.min_separation else {}),
+            **({"visible": args.visible} if args.visible else {})}
 
 
 def _criterion(name):
@@ -98,7 +135,6 @@ def design_poses(args) -> None:
 
     from .. import design
     from .._io import check_output_path
-    from .._user_code import load_user_function
 
     manipulator = model(args)
     criterion = _criterion(args.criterion)
@@ -106,10 +142,7 @@ def design_poses(args) -> None:
     for option, least in (("steps", 0), ("starts", 1)):
         if getattr(args, option) < least:
             raise JaxcalInputError(f"--{option} must be at least {least}, got {getattr(args, option)}")
-    if not args.stroke_margin >= 0:
-        raise JaxcalInputError(f"--stroke-margin must be at least 0 (m or rad), got {args.stroke_margin}")
-    if not 0 <= args.min_separation <= 1:
-        raise JaxcalInputError(f"--min-separation is a fraction of the output range in [0, 1], got {args.min_separation}")
+    constraints = _constraints(args)
     if args.validate and args.validate < 50:
         raise JaxcalInputError(f"--validate takes T >= 50 trials, got {args.validate}")
     given, text = instrument(args)
@@ -127,10 +160,8 @@ def design_poses(args) -> None:
                else design.design_problem(robot, measurement=given))
     optimisation_key, validation_key = keys_from_seed(args.seed)
     include = None if args.include is None else design.read_plan(args.include, manipulator)[0]
-    visible = None if args.visible is None else load_user_function(args.visible, "visibility function", "sight.py")
     result = design.optimise_plan(problem, args.poses, args.criterion, args.steps, args.starts, optimisation_key,
-                                  include=include, stroke_margin=args.stroke_margin,
-                                  min_separation=args.min_separation, visible=visible)
+                                  include=include, **constraints)
     if not bool(np.all(design.pose_rows(problem, result.tasks).reached)):
         raise ComputationFailed("the optimised plan has a pose the nominal inverse kinematics does not reach")
     candidates = len(design.default_candidates(problem, args.poses))
@@ -167,10 +198,7 @@ def design_poses(args) -> None:
     metadata = {"dof": problem.measurement.dof, **({} if given is None else {"measurement": text}),
                 "criterion": args.criterion, "value": repr(float(result.value)),
                 "steps": args.steps, "starts": args.starts, "seed": args.seed,
-                **({"include": args.include} if args.include else {}),
-                **({"stroke_margin": args.stroke_margin} if args.stroke_margin else {}),
-                **({"min_separation": args.min_separation} if args.min_separation else {}),
-                **({"visible": args.visible} if args.visible else {})}
+                **({"include": args.include} if args.include else {}), **_constraint_metadata(args)}
     design.write_plan(args.out, manipulator, result.tasks, result.actuators, metadata, args.force)
     better = "higher" if criterion.higher_is_better else "lower"
     lines = [
@@ -325,9 +353,57 @@ def _plan_instrument(args, metadata):
     return given, text
 
 
+def design_next(args) -> None:
+    import numpy as np
+
+    from .. import design
+    from .._frames import measurement_setup
+    from .._io import check_output_path, read_measurements
+
+    manipulator = model(args)
+    criterion = _criterion(args.criterion)
+    check_output_path(args.out, args.force, inputs=(args.measurements,))
+    if args.poses < 1:
+        raise JaxcalInputError(f"--poses must be at least 1, got {args.poses}")
+    constraints = _constraints(args)
+    file = read_measurements(args.measurements, manipulator)
+    setup = measurement_setup(file, manipulator)
+    if getattr(setup.measurement, "touches", False):
+        raise JaxcalInputError(f"{args.measurements} holds contacts: their poses are wherever the machine touches, so "
+                               "there are no next poses to plan")
+    problem = design.design_problem(setup.manipulator, measurement=setup.measurement)
+    rows = np.asarray(file.data.row_weights) > 0
+    result = design.next_poses(problem, np.asarray(file.data.actuators)[rows], args.poses, args.criterion,
+                               **constraints)
+    before, after = result.measured_indices, result.plan.plan_indices
+    value = lambda indices: float(criterion.pick(indices))
+    payload = {
+        "model": manipulator.name, "measurements": args.measurements, "measured_poses": int(rows.sum()),
+        "poses": args.poses, "identified_parameters": problem.n_identified, "criterion": args.criterion,
+        "title": criterion.title, "higher_is_better": criterion.higher_is_better,
+        "measured": value(before), "with_next": value(after),
+        "predicted_max_position_m": {"measured": float(before.predicted.max_position),
+                                     "with_next": float(after.predicted.max_position)},
+        "out": args.out,
+    }
+    metadata = {"dof": problem.measurement.dof, "criterion": args.criterion, "after": args.measurements,
+                "value": repr(value(after)), **_constraint_metadata(args)}
+    if file.instrument is not None:
+        metadata["measurement"] = file.metadata.get("measurement")
+    design.write_plan(args.out, manipulator, result.tasks, result.actuators, metadata, args.force)
+    emit(args, payload, "\n".join([
+        f"{args.criterion} ({criterion.title}) of {manipulator.name} ({describe(problem.measurement)}, "
+        f"{problem.n_identified} identified parameters):",
+        f"  the {int(rows.sum())} poses of {args.measurements}  {value(before):.6g}  (predicted max position error "
+        f"{float(before.predicted.max_position) * 1e6:.3f} um)",
+        f"  with the next {args.poses}  {value(after):.6g}  ({float(after.predicted.max_position) * 1e6:.3f} um)",
+        f"wrote {args.out} ({args.poses} poses)",
+    ]))
+
+
 def design(args) -> None:
     """``jaxcal design STUDY``."""
-    {"poses": design_poses, "structure": design_structure}[args.design_command](args)
+    {"poses": design_poses, "next": design_next, "structure": design_structure}[args.design_command](args)
 
 
 def design_structure(args) -> None:

@@ -23,6 +23,7 @@ from ._indices import (
 from .._io import plan_csv, read_plan, write_plan
 from ._plans import PlanOptimisation, optimise_plan, plan_feasibility, random_plans
 from ._selection import PlanSelection, default_candidates, exchange_plan
+from ._sequential import NextPoses, measured_tasks, next_poses
 from ._structure import (
     DESIGN_DIMENSIONS,
     DesignMap,
@@ -53,6 +54,7 @@ __all__ = [
     "DesignMap",
     "DesignProblem",
     "ErrorDistribution",
+    "NextPoses",
     "PlanIndices",
     "PlanMonteCarlo",
     "PlanOptimisation",
@@ -70,7 +72,9 @@ __all__ = [
     "error_distribution",
     "exchange_plan",
     "indices_of_rows",
+    "measured_tasks",
     "measurements_at",
+    "next_poses",
     "optimise_plan",
     "optimise_structure",
     "plan_criterion",
