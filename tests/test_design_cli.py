@@ -157,3 +157,12 @@ def test_design_next_plans_the_following_poses(tmp_path, capsys):
     code, _, err = run_cli(capsys, "design", "next", measured, "--model", "3prs", "--poses", 0, "--out",
                            tmp_path / "n0.csv")
     assert code == 2 and "--poses" in err and not (tmp_path / "n0.csv").exists()
+
+
+def test_design_poses_predicts_the_estimators_error(tmp_path, capsys):
+    code, stdout, err = run_cli(capsys, "design", "poses", "--model", "3prs", "--dof", "5", "--poses", 8,
+                                "--starts", 2, "--predict", "tsvd", "--out", tmp_path / "p.csv", "--json")
+    assert code == 0, err
+    prediction = json.loads(stdout)["estimator_prediction"]
+    assert prediction["method"] == "tsvd" and isinstance(prediction["parameter"], int)
+    assert 0 < prediction["median_max_position_m"] <= prediction["p90_max_position_m"]

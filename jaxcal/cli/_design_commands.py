@@ -39,6 +39,9 @@ def add_parsers(command, model_option) -> None:
     poses.add_argument("--include", metavar="PLAN.csv",
                        help="poses the plan must contain (home, fixtures): a plan file's task coordinates")
     _constraint_options(poses)
+    poses.add_argument("--predict", choices=("ls", "tsvd", "re", "map"), metavar="METHOD",
+                       help="also predict the max position error after calibrating the plan with METHOD (ls, tsvd, "
+                       "re at the expected-GCV parameter, map): median and p90 over simulated machines")
     poses.add_argument("--validate", type=int, default=0, metavar="T",
                        help="Monte Carlo of T >= 50 calibrations with the plan and with random plans (0: none)")
     poses.add_argument("--out", required=True, help="plan CSV to write")
@@ -193,6 +196,13 @@ def design_poses(args) -> None:
                              "optimised": float(optimised.condition_number)},
         "out": args.out,
     }
+    if args.predict:
+        prediction = design.estimator_error(problem, result.tasks, args.predict, key=validation_key)
+        payload["estimator_prediction"] = {
+            "method": args.predict, "parameter": prediction.parameter,
+            "median_max_position_m": prediction.median_max_position, "p90_max_position_m": prediction.p90_max_position,
+            "median_max_tilt_rad": prediction.median_max_tilt, "p90_max_tilt_rad": prediction.p90_max_tilt,
+        }
     if args.validate:
         payload["validation"] = _validate(problem, result.tasks, args.poses, args.validate, validation_key)
     metadata = {"dof": problem.measurement.dof, **({} if given is None else {"measurement": text}),
@@ -209,10 +219,16 @@ def design_poses(args) -> None:
         f"  exchange ({candidates} candidates) {result.exchange_value:.6g}",
         *([f"  optimised                  {result.value:.6g}  ({args.steps} projected Adam steps from the "
            f"exchange plan and the {args.starts} random plans)"] if args.steps else []),
-        f"  predicted position error after calibration (max over the output range): random "
+        f"  least-squares noise floor (max over the output range of the position error's RMS): random "
         f"{float(random_index.predicted.max_position) * 1e6:.3f} um, this plan "
         f"{float(optimised.predicted.max_position) * 1e6:.3f} um",
     ]
+    if args.predict:
+        p = payload["estimator_prediction"]
+        at = "" if p["parameter"] is None else f" at {'k' if args.predict == 'tsvd' else 'mu'} = {p['parameter']:g}"
+        lines.append(f"  predicted max position error after {args.predict.upper()}{at} (over the machines): median "
+                     f"{p['median_max_position_m'] * 1e6:.3f} um, p90 {p['p90_max_position_m'] * 1e6:.3f} um; max tilt "
+                     f"median {p['median_max_tilt_rad'] * 1e6:.1f} urad")
     if args.validate:
         lines += _validation_lines(payload["validation"])
     lines.append(f"wrote {args.out}")

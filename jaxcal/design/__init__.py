@@ -22,6 +22,7 @@ from ._indices import (
 )
 from .._io import plan_csv, read_plan, write_plan
 from ._plans import PlanOptimisation, optimise_plan, plan_feasibility, random_plans
+from ._estimator_error import ESTIMATORS, EstimatorError, estimator_error
 from ._selection import PlanSelection, default_candidates, exchange_plan
 from ._sequential import NextPoses, measured_tasks, next_poses
 from ._structure import (
@@ -53,7 +54,9 @@ __all__ = [
     "DESIGN_DIMENSIONS",
     "DesignMap",
     "DesignProblem",
+    "ESTIMATORS",
     "ErrorDistribution",
+    "EstimatorError",
     "NextPoses",
     "PlanIndices",
     "PlanMonteCarlo",
@@ -70,6 +73,7 @@ __all__ = [
     "design_map",
     "design_problem",
     "error_distribution",
+    "estimator_error",
     "exchange_plan",
     "indices_of_rows",
     "measured_tasks",

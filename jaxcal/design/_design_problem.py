@@ -161,7 +161,7 @@ def _tool_frame_of_pose(pose, tool_point):
 
 
 @eqx.filter_jit
-def _design_rows(manipulator, params, measurement, identified: tuple, tasks, tool_point):
+def design_rows(manipulator, params, measurement, identified: tuple, tasks, tool_point):
     """``(J_w, reached, actuators, platform poses, tool frame Jacobian)`` at the poses ``tasks``, from one
     identification Jacobian (the tool frame's derivatives share its forward kinematics and
     loop-closure derivatives): the one compiled program of a design problem, for its
@@ -203,8 +203,8 @@ def pose_rows(problem: DesignProblem, tasks) -> PoseRows:
     lead, flat = tasks.shape[:-1], tasks.reshape(-1, n_task)
     size = problem.targets.shape[0]
     padded = np.concatenate([flat, np.broadcast_to(np.asarray(problem.targets)[:1], (-len(flat) % size, n_task))])
-    point = _target_point(problem.measurement, problem.manipulator)
-    pieces = [jax.device_get(_design_rows(problem.manipulator, problem.params, problem.measurement, problem.identified,
+    point = target_point(problem.measurement, problem.manipulator)
+    pieces = [jax.device_get(design_rows(problem.manipulator, problem.params, problem.measurement, problem.identified,
                                           padded[i:i + size], point)[:4])
               for i in range(0, len(padded), size)]
     dof, n, count = problem.measurement.dof, problem.n_identified, len(flat)
@@ -239,7 +239,7 @@ def plan_jacobian(problem: DesignProblem, tasks):
     return jacobian / problem.column_scale
 
 
-def _target_point(measurement, manipulator) -> tuple:
+def target_point(measurement, manipulator) -> tuple:
     """The platform point (m) whose pose the targets are: the pose measurement's tool point,
     or, for another instrument, the model's ``measurement_point``."""
     return measurement.tool_point if isinstance(measurement, Measurement) else manipulator.measurement_point
@@ -251,7 +251,7 @@ def with_geometry(problem: DesignProblem, manipulator: AbstractManipulator) -> D
     Traceable: the design dimensions of ``manipulator`` may be JAX tracers."""
     params = nominal_parameters_of(manipulator)
     target_jacobian = tool_frame_jacobian(
-        manipulator, params, problem.identified, problem.targets, _target_point(problem.measurement, manipulator)
+        manipulator, params, problem.identified, problem.targets, target_point(problem.measurement, manipulator)
     )
     return DesignProblem(
         manipulator, problem.measurement, problem.identified, params, problem.column_scale,
@@ -316,7 +316,7 @@ def design_problem(
     params = nominal_parameters_of(manipulator)
     # The checks and the column scale on the host: no program of their own.
     reference, ok, _, _, target_jacobian = jax.device_get(
-        _design_rows(manipulator, params, measurement, index, targets, _target_point(measurement, manipulator)))
+        design_rows(manipulator, params, measurement, index, targets, target_point(measurement, manipulator)))
     if not np.all(ok):
         raise JaxcalInputError(f"the kinematics of {manipulator.name} fail at some target of the output range")
     scale = np.linalg.norm(reference, axis=0) / np.sqrt(targets.shape[0])
