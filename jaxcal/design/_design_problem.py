@@ -200,18 +200,27 @@ def pose_rows(problem: DesignProblem, tasks) -> PoseRows:
     n_task = len(problem.manipulator.task_components)
     if tasks.ndim < 1 or tasks.shape[-1] != n_task:
         raise JaxcalInputError(f"poses must have shape (..., {n_task}), got {tasks.shape}")
-    lead, flat = tasks.shape[:-1], tasks.reshape(-1, n_task)
-    size = problem.targets.shape[0]
-    padded = np.concatenate([flat, np.broadcast_to(np.asarray(problem.targets)[:1], (-len(flat) % size, n_task))])
+    lead = tasks.shape[:-1]
+    jacobian, reached, actuators, poses, _ = rows_in_chunks(problem, tasks.reshape(-1, n_task), problem.identified)
+    dof, n, count = problem.measurement.dof, problem.n_identified, reached.shape[0]
+    blocks = jacobian.reshape(count, dof, n) / np.asarray(problem.column_scale)
+    return PoseRows(blocks.reshape(*lead, dof, n), reached.reshape(lead), actuators.reshape(*lead, -1),
+                    poses.reshape(*lead, 6))
+
+
+def rows_in_chunks(problem: DesignProblem, tasks, identified: tuple):
+    """:func:`design_rows` of the poses ``tasks`` (P, n_task) for the columns ``identified``,
+    on the host, in chunks of as many poses as the problem has targets (the last padded with
+    the first target): one compiled program for every pose set of that many columns."""
+    size, count = problem.targets.shape[0], tasks.shape[0]
+    padded = np.concatenate([tasks, np.broadcast_to(np.asarray(problem.targets)[:1], (-count % size, tasks.shape[1]))])
     point = target_point(problem.measurement, problem.manipulator)
-    pieces = [jax.device_get(design_rows(problem.manipulator, problem.params, problem.measurement, problem.identified,
-                                          padded[i:i + size], point)[:4])
+    pieces = [jax.device_get(design_rows(problem.manipulator, problem.params, problem.measurement, identified,
+                                         padded[i:i + size], point))
               for i in range(0, len(padded), size)]
-    dof, n, count = problem.measurement.dof, problem.n_identified, len(flat)
-    jacobian, reached, actuators, poses = (np.concatenate(part) for part in zip(*pieces))
-    blocks = jacobian.reshape(-1, dof, n)[:count] / np.asarray(problem.column_scale)
-    return PoseRows(blocks.reshape(*lead, dof, n), reached[:count].reshape(lead),
-                    actuators[:count].reshape(*lead, -1), poses[:count].reshape(*lead, 6))
+    jacobian, reached, actuators, poses, frame = (np.concatenate(part) for part in zip(*pieces))
+    rows = count * problem.measurement.dof
+    return jacobian[:rows], reached[:count], actuators[:count], poses[:count], frame[:count]
 
 
 def check_plan_size(problem: DesignProblem, n_poses) -> int:

@@ -39,7 +39,7 @@ from .._identifiability import RANK_RTOL, resolve_identified
 from .._methods import default_grid
 from .._parameters import flatten_parameters, parameter_units
 from .._simulation import ANGLE_ERROR, LENGTH_ERROR
-from ._design_problem import DesignProblem, target_point, design_rows
+from ._design_problem import DesignProblem, rows_in_chunks
 
 #: The estimators :func:`estimator_error` predicts.
 ESTIMATORS = ("ls", "tsvd", "re", "map")
@@ -84,19 +84,11 @@ class EstimatorError(eqx.Module):
 
 
 def _rows_of_every_parameter(problem, tasks):
-    """``(J_a (P * dof, n_a), G_a (P, 6, n_a))`` at the poses ``tasks``, in chunks of as many
-    poses as the problem has targets (one compiled program for the plan and the targets)."""
+    """``(J_a (P * dof, n_a), G_a (P, 6, n_a))`` at the poses ``tasks`` for every flat
+    parameter (one compiled program for the plan and the targets)."""
     n_flat = flatten_parameters(problem.params)[0].shape[0]
-    size = problem.targets.shape[0]
-    tasks = np.asarray(tasks, dtype=np.float64)
-    padded = np.concatenate([tasks, np.broadcast_to(np.asarray(problem.targets)[:1], (-len(tasks) % size, tasks.shape[1]))])
-    point = target_point(problem.measurement, problem.manipulator)
-    pieces = [jax.device_get(design_rows(problem.manipulator, problem.params, problem.measurement,
-                                         tuple(range(n_flat)), padded[i:i + size], point))
-              for i in range(0, len(padded), size)]
-    jacobian = np.concatenate([p[0] for p in pieces])[: len(tasks) * problem.measurement.dof]
-    frame = np.concatenate([p[4] for p in pieces])[: len(tasks)]
-    if not np.all(np.concatenate([p[1] for p in pieces])[: len(tasks)]):
+    jacobian, reached, _, _, frame = rows_in_chunks(problem, np.asarray(tasks, dtype=np.float64), tuple(range(n_flat)))
+    if not np.all(reached):
         raise JaxcalInputError("some pose of the plan is not reached by the nominal machine inside its stroke")
     return jacobian, frame
 
