@@ -166,3 +166,19 @@ def test_design_poses_predicts_the_estimators_error(tmp_path, capsys):
     prediction = json.loads(stdout)["estimator_prediction"]
     assert prediction["method"] == "tsvd" and isinstance(prediction["parameter"], int)
     assert 0 < prediction["median_max_position_m"] <= prediction["p90_max_position_m"]
+
+
+def test_design_size_reports_the_poses_that_reach_a_target(tmp_path, capsys):
+    plot = tmp_path / "size.png"
+    code, stdout, err = run_cli(capsys, "design", "size", "--model", "3prs", "--dof", "5", "--target-error", 1e-5,
+                                "--max-poses", 12, "--random", 2, "--plot", plot, "--json")
+    assert code == 0, err
+    payload = json.loads(stdout)
+    assert payload["sizes"][0] == 7 and payload["sizes"][-1] <= 12
+    first = next((n for n, e in zip(payload["sizes"], payload["exchange_median_m"]) if e <= 1e-5), None)
+    assert payload["exchange_poses"] == first
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for extra, message in ((["--target-error=-1e-6"], "--target-error"), (["--target-error", 1e-5, "--max-poses", 3],
+                                                                           "--max-poses")):
+        code, _, err = run_cli(capsys, "design", "size", "--model", "3prs", "--dof", "5", *extra)
+        assert code == 2 and message in err, err

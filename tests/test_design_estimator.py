@@ -63,3 +63,26 @@ def test_the_prediction_matches_calibrations(case):
     # GCV on each machine's data scatters around the expected-GCV rank.
     expected = design.estimator_error(problem, tasks, "tsvd", key=jax.random.PRNGKey(3)).parameter
     assert abs(expected - np.median(run.truncation_rank)) <= 2
+
+
+def test_a_batch_of_plans_equals_one_plan_at_a_time(case):
+    problem, tasks = case
+    other = np.asarray(jaxcal.sample_tasks(problem.manipulator, jax.random.PRNGKey(7), 12))
+    batch = design.estimator_errors(problem, np.stack([tasks, other]), "tsvd", key=jax.random.PRNGKey(3))
+    for plan, result in zip((tasks, other), batch):
+        alone = design.estimator_error(problem, plan, "tsvd", key=jax.random.PRNGKey(3))
+        assert alone.parameter == result.parameter
+        np.testing.assert_allclose(alone.max_position, result.max_position, rtol=1e-10)
+
+
+def test_how_many_poses(case):
+    problem, _ = case
+    result = design.plan_size(problem, 9e-6, jax.random.PRNGKey(4), max_poses=14, random=4, samples=300)
+    sizes = list(result.sizes)
+    assert sizes[0] == problem.minimum_poses and sizes[-1] <= 14 and sizes == sorted(set(sizes))
+    # The exchange plan of every size predicts less than the median random plan of that size.
+    assert np.all(result.exchange < result.random)
+    reached = [n for n, e in zip(sizes, result.exchange) if e <= 9e-6]
+    assert result.exchange_poses == (reached[0] if reached else None)
+    with pytest.raises(jaxcal.JaxcalInputError, match="target error"):
+        design.plan_size(problem, -1.0, jax.random.PRNGKey(4))

@@ -61,6 +61,25 @@ def add_parsers(command, model_option) -> None:
     _constraint_options(following)
     following.add_argument("--out", required=True, help="plan CSV of the K new poses to write")
     following.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    size = sub.add_parser(
+        "size", help="how many poses: the predicted error after calibration against N, and the N that reaches a target",
+        description="For plan sizes N from the fewest that determine the identified set up to --max-poses, the "
+        "predicted max position error after calibrating (median over simulated machines; design.estimator_error) "
+        "with the exchange plan of N poses and with random plans of N poses, and the smallest N that reaches "
+        "--target-error.",
+    )
+    size.add_argument("--json", action="store_true", help="print JSON on stdout")
+    model_option(size)
+    size.add_argument("--dof", type=int, choices=(6, 5, 3), default=6, help="measured DOF (6)")
+    size.add_argument("--target-error", type=float, required=True, metavar="E",
+                      help="the max position error to reach, m (e.g. 8e-6)")
+    size.add_argument("--method", choices=("ls", "tsvd", "re", "map"), default="tsvd",
+                      help="the estimator calibrate will run (tsvd, at the expected-GCV rank)")
+    size.add_argument("--max-poses", type=int, help="the largest N tried (six times the fewest)")
+    size.add_argument("--random", type=int, default=8, help="random plans per N (8)")
+    size.add_argument("--seed", type=int, default=0, help="PRNG seed of the random plans and the machines (0)")
+    size.add_argument("--plot", metavar="PNG", help="also draw the curves into this PNG file")
+    size.add_argument("--force", action="store_true", help="overwrite an existing --plot file")
     structure = sub.add_parser(
         "structure", help="gradient of the predicted error with respect to the design dimensions, and their optimisation",
         description="The predicted error after calibration with a plan optimised at the nominal geometry: its "
@@ -417,9 +436,75 @@ def design_next(args) -> None:
     ]))
 
 
+def _size_figure(result, manipulator, path) -> None:
+    import io
+
+    from matplotlib.figure import Figure
+
+    from .._io import write_atomic
+
+    figure = Figure(figsize=(6.4, 4.2))
+    axis = figure.subplots()
+    axis.plot(result.sizes, result.exchange * 1e6, "o-", label="exchange plan (median over machines)")
+    axis.fill_between(result.sizes, result.exchange * 1e6, result.exchange_p90 * 1e6, alpha=0.2,
+                      label="exchange plan, median to p90")
+    axis.plot(result.sizes, result.random * 1e6, "s--", label="random plans (median)")
+    axis.axhline(result.target_error * 1e6, color="k", lw=1, ls=":", label="target")
+    axis.set_xlabel("poses N"); axis.set_ylabel(f"predicted max position error after {result.method.upper()} (um)")
+    axis.set_title(manipulator.name); axis.set_yscale("log"); axis.legend(fontsize=8)
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, dpi=110, format="png")
+    write_atomic(path, buffer.getvalue(), force=True)
+
+
+def design_size(args) -> None:
+    import jax
+
+    from .. import design
+    from .._io import check_output_path
+
+    manipulator = model(args)
+    if not args.target_error > 0:
+        raise JaxcalInputError(f"--target-error must be a positive length (m), got {args.target_error}")
+    if args.random < 1:
+        raise JaxcalInputError(f"--random must be at least 1, got {args.random}")
+    if args.plot:
+        check_output_path(args.plot, args.force)
+    problem = design.design_problem(manipulator, dof=args.dof)
+    if args.max_poses is not None and args.max_poses < problem.minimum_poses:
+        raise JaxcalInputError(f"--max-poses must be at least {problem.minimum_poses} (the fewest poses that "
+                               f"determine the {problem.n_identified} identified parameters), got {args.max_poses}")
+    key, _ = keys_from_seed(args.seed)
+    result = design.plan_size(problem, args.target_error, key, args.method, args.max_poses, args.random)
+    if args.plot:
+        _size_figure(result, manipulator, args.plot)
+    payload = {
+        "model": manipulator.name, "dof": args.dof, "method": args.method, "target_error_m": args.target_error,
+        "sizes": [int(n) for n in result.sizes],
+        "exchange_median_m": [float(v) for v in result.exchange],
+        "exchange_p90_m": [float(v) for v in result.exchange_p90],
+        "random_median_m": [float(v) for v in result.random],
+        "exchange_poses": result.exchange_poses, "random_poses": result.random_poses,
+        **({"plot": args.plot} if args.plot else {}),
+    }
+    reach = lambda n: f"{n} poses" if n is not None else f"more than the {int(result.sizes[-1])} tried"
+    lines = [f"predicted max position error after {args.method.upper()} calibration of {manipulator.name} "
+             f"({args.dof}-DOF, {problem.n_identified} identified parameters; median over simulated machines), um:",
+             "      N   exchange (p90)      random plans"]
+    lines += [f"  {int(n):5d}   {e * 1e6:8.3f} ({p * 1e6:.3f})   {r * 1e6:8.3f}"
+              for n, e, p, r in zip(result.sizes, result.exchange, result.exchange_p90, result.random)]
+    lines.append(f"to reach {args.target_error * 1e6:g} um: the exchange plan needs {reach(result.exchange_poses)}, "
+                 f"random plans {reach(result.random_poses)}")
+    if args.plot:
+        lines.append(f"wrote {args.plot}")
+    emit(args, payload, "\n".join(lines))
+
+
 def design(args) -> None:
     """``jaxcal design STUDY``."""
-    {"poses": design_poses, "next": design_next, "structure": design_structure}[args.design_command](args)
+    {"poses": design_poses, "next": design_next, "size": design_size,
+     "structure": design_structure}[args.design_command](args)
 
 
 def design_structure(args) -> None:

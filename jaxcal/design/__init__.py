@@ -22,9 +22,10 @@ from ._indices import (
 )
 from .._io import plan_csv, read_plan, write_plan
 from ._plans import PlanOptimisation, optimise_plan, plan_feasibility, random_plans
-from ._estimator_error import ESTIMATORS, EstimatorError, estimator_error
+from ._estimator_error import ESTIMATORS, EstimatorError, estimator_error, estimator_errors
 from ._selection import PlanSelection, default_candidates, exchange_plan
 from ._sequential import NextPoses, measured_tasks, next_poses
+from ._size import PlanSize, plan_size, size_grid
 from ._structure import (
     DESIGN_DIMENSIONS,
     DesignMap,
@@ -62,6 +63,7 @@ __all__ = [
     "PlanMonteCarlo",
     "PlanOptimisation",
     "PlanSelection",
+    "PlanSize",
     "PoseRows",
     "PredictedError",
     "StructureGradient",
@@ -74,6 +76,7 @@ __all__ = [
     "design_problem",
     "error_distribution",
     "estimator_error",
+    "estimator_errors",
     "exchange_plan",
     "indices_of_rows",
     "measured_tasks",
@@ -87,11 +90,13 @@ __all__ = [
     "plan_indices",
     "plan_jacobian",
     "plan_loss",
+    "plan_size",
     "pose_rows",
     "poses_to_match",
     "predicted_error",
     "random_plans",
     "read_plan",
+    "size_grid",
     "structure_gradient",
     "structure_loss",
     "validate_plan",

@@ -143,6 +143,26 @@ def estimator_error(
       TSVD, RE and MAP, the measured base set for LS (a model with a second stage, the
       tracker, identifies more where its data resolve them: not modelled here).
     """
+    tasks = np.asarray(tasks, dtype=np.float64)
+    if tasks.ndim != 2:
+        raise JaxcalInputError(f"a plan has shape (N, n_task), got {tasks.shape} (estimator_errors takes a batch)")
+    return estimator_errors(problem, tasks[None], method, parameter, key, samples, length_error, angle_error,
+                            identified)[0]
+
+
+def estimator_errors(
+    problem: DesignProblem,
+    plans,
+    method: str = "tsvd",
+    parameter="gcv",
+    key=None,
+    samples: int = 2000,
+    length_error: float = LENGTH_ERROR,
+    angle_error: float = ANGLE_ERROR,
+    identified=None,
+) -> tuple:
+    """:func:`estimator_error` of each of the K plans ``plans`` (K, N, n_task), as a tuple:
+    their rows in one evaluation, the targets' once, the same sampled machines for every plan."""
     if method not in ESTIMATORS:
         raise JaxcalInputError(f"unknown estimator {method!r}; known: {', '.join(ESTIMATORS)}")
     if key is None:
@@ -150,14 +170,29 @@ def estimator_error(
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 10:
         raise JaxcalInputError(f"samples must be a whole number >= 10, got {samples!r}")
     manipulator, measurement = problem.manipulator, problem.measurement
+    plans = np.asarray(plans, dtype=np.float64)
+    n_task = len(manipulator.task_components)
+    if plans.ndim != 3 or plans.shape[-1] != n_task:
+        raise JaxcalInputError(f"plans must have shape (K, N, {n_task}), got {plans.shape}")
     if identified is None:
         identified = resolve_identified(manipulator, measurement, "measured" if method == "ls" else "complete")
     identified = tuple(int(i) for i in identified)
-    tasks = np.asarray(tasks, dtype=np.float64)
-    jacobian, _ = _rows_of_every_parameter(problem, tasks)
+    count, n_poses = plans.shape[:2]
+    jacobians, _ = _rows_of_every_parameter(problem, plans.reshape(-1, n_task))
+    jacobians = jacobians.reshape(count, n_poses * measurement.dof, -1)
     _, frame = _rows_of_every_parameter(problem, problem.targets)
     units = parameter_units(problem.params)
     variance = np.array([length_error**2 if u == "m" else angle_error**2 for u in units])
+    error_key, noise_key = jax.random.split(key)
+    errors = np.asarray(jax.random.normal(error_key, (samples, variance.size), dtype=jnp.float64)) * np.sqrt(variance)
+    noise = np.asarray(jax.random.normal(noise_key, (samples, jacobians.shape[1]), dtype=jnp.float64))
+    return tuple(_prediction(method, parameter, identified, jacobian, frame, variance, errors, noise)
+                 for jacobian in jacobians)
+
+
+def _prediction(method, parameter, identified, jacobian, frame, variance, errors, noise) -> EstimatorError:
+    """One plan's :class:`EstimatorError` from its rows ``jacobian`` (m, n_a), the targets'
+    tool frame rows ``frame`` (M, 6, n_a), the errors' ``variance`` (n_a,) and the draws."""
     rows = jacobian.shape[0]
     chosen = jacobian[:, identified]
     norms = np.linalg.norm(chosen, axis=0)
@@ -184,12 +219,11 @@ def estimator_error(
     noise_power = np.sum(recovered**2, axis=-1)
     position = np.sqrt(np.sum(bias_power[:, :3] + noise_power[:, :3], axis=-1))
     tilt = np.sqrt(np.sum(bias_power[:, 3:] + noise_power[:, 3:], axis=-1))
-    error_key, noise_key = jax.random.split(key)
-    errors = np.asarray(jax.random.normal(error_key, (samples, variance.size), dtype=jnp.float64)) * np.sqrt(variance)
-    noise = np.asarray(jax.random.normal(noise_key, (samples, rows), dtype=jnp.float64))
-    drawn = np.einsum("mka,sa->smk", bias_map, errors) - np.einsum("mkr,sr->smk", recovered, noise)
+    targets, samples = frame.shape[0], errors.shape[0]
+    drawn = (bias_map.reshape(targets * 6, -1) @ errors.T - recovered.reshape(targets * 6, -1) @ noise.T)
+    drawn = drawn.reshape(targets, 6, samples)  # the pose error at every target, per draw
     return EstimatorError(
         method, value, identified, position, tilt, np.sqrt(np.sum(bias_power[:, :3], axis=-1)),
         np.sqrt(np.sum(noise_power[:, :3], axis=-1)),
-        np.max(np.linalg.norm(drawn[..., :3], axis=-1), axis=-1), np.max(np.linalg.norm(drawn[..., 3:], axis=-1), axis=-1),
+        np.max(np.linalg.norm(drawn[:, :3], axis=1), axis=0), np.max(np.linalg.norm(drawn[:, 3:], axis=1), axis=0),
     )
