@@ -2,6 +2,7 @@
 against central differences, a vmapped design map, and the constrained optax optimisation."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 import jaxcal
@@ -25,3 +26,23 @@ def test_structure_gradient_map_and_optimisation():
     result = design.optimise_structure(problem, tasks, steps=8)
     assert float(result.optimised_loss) < float(result.nominal_loss)
     assert float(result.optimised_condition) <= float(result.condition_bound)
+
+
+def test_the_hexapods_design_dimensions_are_differentiable():
+    # Its nominal geometry is a JAX function of the dimensions (base and platform radii, the
+    # pairs' angles in deg): forward-mode derivatives of every nominal parameter agree with
+    # central differences.
+    robot = jaxcal.get_model("hexapod")
+    names = design.design_dimensions(robot)
+    values = np.array([getattr(robot, n) for n in names], dtype=np.float64)
+
+    def flat(v):
+        return jaxcal.flatten_parameters(design.with_dimensions(robot, names, v).nominal_parameters())[0]
+
+    derivative = np.asarray(jax.jacfwd(flat)(jnp.asarray(values)))
+    for i in range(len(names)):
+        step = np.zeros_like(values)
+        step[i] = 1e-6 * max(abs(values[i]), 1.0)
+        central = (np.asarray(flat(values + step)) - np.asarray(flat(values - step))) / (2 * step[i])
+        np.testing.assert_allclose(derivative[:, i], central, rtol=1e-6, atol=1e-9)
+    assert np.any(derivative != 0.0, axis=0).all()

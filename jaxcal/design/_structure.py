@@ -38,6 +38,7 @@ from .._manipulator import nominal_parameters_of
 DESIGN_DIMENSIONS = {
     "3prs": ("base_radius", "platform_radius", "link_length", "rail_spacing"),
     "ru-pus-prs": ("column_height", "base_radius", "platform_radius", "link_length"),
+    "hexapod": ("base_radius", "platform_radius", "base_pair_angle", "platform_pair_angle"),
 }
 #: Weight of the constraint violation in the structure optimisation's loss.
 CONSTRAINT_WEIGHT = 100.0

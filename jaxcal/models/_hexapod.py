@@ -54,8 +54,9 @@ class HexapodParameters(AbstractParameters):
 
 
 def _circle(radius, azimuths_deg):
-    azimuths = np.deg2rad(azimuths_deg)
-    return radius * np.stack([np.cos(azimuths), np.sin(azimuths), np.zeros(6)], axis=-1)
+    # jnp, not np: the design dimensions may be tracers (jaxcal.design.structure_gradient).
+    azimuths = jnp.deg2rad(azimuths_deg)
+    return radius * jnp.stack([jnp.cos(azimuths), jnp.sin(azimuths), jnp.zeros(6)], axis=-1)
 
 
 class Hexapod(AbstractManipulator):
@@ -109,12 +110,12 @@ class Hexapod(AbstractManipulator):
         platform = _circle(
             self.platform_radius, pair + side * (60.0 - self.platform_pair_angle / 2)
         )
-        home_length = np.linalg.norm(platform + [0.0, 0.0, self.home_height] - base, axis=-1)
+        home_length = jnp.linalg.norm(platform + jnp.array([0.0, 0.0, 1.0]) * self.home_height - base, axis=-1)
         mid_stroke = np.mean(np.asarray(self.stroke, dtype=np.float64), axis=-1)
         return HexapodParameters(
-            leg_offset=jnp.asarray(home_length - mid_stroke),
-            base_joint=jnp.asarray(base),
-            platform_joint=jnp.asarray(platform),
+            leg_offset=home_length - mid_stroke,
+            base_joint=base,
+            platform_joint=platform,
         )
 
     def _legs(self, configuration, params: HexapodParameters):
