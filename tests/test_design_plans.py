@@ -185,3 +185,24 @@ def test_the_next_poses_add_more_than_random_ones(problem):
     assert float(result.plan.value) > np.max(random_d)
     with pytest.raises(jaxcal.JaxcalInputError, match="include"):
         design.next_poses(problem, commands, 4, "d", include=measured)
+
+
+def test_exchange_plan_is_a_local_optimum_of_the_predicted_error(problem):
+    # The Woodbury ranking of the exchange for the predicted error: no single swap lowers the
+    # max over the targets of the position error's RMS, by brute force in NumPy.
+    selection = design.exchange_plan(problem, 8, "error")
+    blocks = design.pose_rows(problem, problem.targets).blocks
+    information = np.einsum("cri,crj->cij", blocks, blocks)
+    position = (np.asarray(problem.target_jacobian) / np.asarray(problem.column_scale))[:, :3]
+
+    def max_error(m):
+        covariance = np.linalg.inv(m)
+        return np.sqrt(np.max(np.einsum("tki,ij,tkj->t", position, covariance, position)))
+
+    chosen = [int(i) for i in np.asarray(selection.indices)]
+    total = information[chosen].sum(axis=0)
+    best = max_error(total)
+    np.testing.assert_allclose(best, selection.value, rtol=1e-7)
+    for i in chosen:
+        for c in set(range(len(information))) - set(chosen):
+            assert max_error(total - information[i] + information[c]) >= best * (1 - 1e-7)

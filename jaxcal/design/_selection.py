@@ -20,7 +20,9 @@ the matrix determinant lemma, ``log det(W + B_c^T B_c) = log det W + log det(I +
 B_c^T)`` (``W``: the plan's information without the pose being exchanged, plus ``eps I``): a
 Cholesky factor of ``W`` and a dof x dof determinant per candidate, not an n x n
 eigen-decomposition (the hexapod's 729 candidates and 42 parameters: seconds, not tens of
-seconds); the other criteria evaluate every candidate's spectrum.
+seconds); the predicted error ranks them by the Woodbury identity likewise (a dof x dof
+system per candidate for every target); the other criteria evaluate every candidate's
+spectrum.
 
 A candidate enters a plan at most once. Each pass is one compiled loop.
 """
@@ -111,6 +113,28 @@ def _select(problem, criterion, blocks, n_poses, fixed, excluded, near, max_pass
         # checked below like any other criterion's.
         def best_replacement(without, blocked):
             best = jnp.argmax(jnp.where(blocked, -jnp.inf, log_det_gains(without)))
+            return best, jnp.where(blocked[best], jnp.inf, plan_loss(without + information[best]))
+    elif criterion == "error":
+        # The max over the targets of the position error's RMS after each candidate joins,
+        # by the Woodbury identity: (W + B_c^T B_c)^-1 = W^-1 - W^-1 B_c^T S_c^-1 B_c W^-1,
+        # S_c = I + B_c W^-1 B_c^T, so each target's power drops by a dof x dof form; no
+        # n x n decomposition per candidate.
+        position = (problem.target_jacobian / problem.column_scale)[:, :3]  # (M, 3, n)
+        targets, dof = position.shape[0], blocks.shape[1]
+
+        def best_replacement(without, blocked):
+            factor = jnp.linalg.cholesky(without + eps * jnp.eye(n))
+            x = jax.scipy.linalg.solve_triangular(factor, position.reshape(-1, n).T, lower=True)  # (n, 3M)
+            y = jax.scipy.linalg.solve_triangular(factor, blocks.reshape(-1, n).T, lower=True)  # (n, C dof)
+            base = jnp.sum(x**2, axis=0).reshape(targets, 3).sum(axis=1)  # (M,)
+            z = (x.T @ y).reshape(targets * 3, count, dof).transpose(1, 0, 2)  # (C, 3M, dof)
+            y = y.reshape(n, count, dof)
+            small = jnp.eye(dof) + jnp.einsum("ncd,nce->cde", y, y)  # S_c (C, dof, dof)
+            root = jnp.linalg.cholesky(small)
+            q = jax.vmap(lambda r, zc: jax.scipy.linalg.solve_triangular(r, zc.T, lower=True))(root, z)  # (C, dof, 3M)
+            drop = jnp.sum(q**2, axis=1).reshape(count, targets, 3).sum(axis=-1)  # (C, M)
+            worst = jnp.max(base[None] - drop, axis=1)
+            best = jnp.argmin(jnp.where(blocked, jnp.inf, worst))
             return best, jnp.where(blocked[best], jnp.inf, plan_loss(without + information[best]))
     else:
         scores = jax.vmap(lambda m: plan_loss(m))
