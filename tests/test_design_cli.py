@@ -117,6 +117,16 @@ def test_design_poses_under_a_campaigns_constraints(tmp_path, capsys):
     low, high = (np.asarray(b) for b in robot.output_range_bounds)
     fractions = (np.asarray(tasks) - low) / (high - low)
     assert np.all(np.max(np.abs(fractions[:, None] - fractions[None]), axis=-1) + np.eye(8) >= 0.2 - 1e-12)
+    # Held-out poses beside the plan, in a file of their own.
+    held = tmp_path / "held.csv"
+    code, _, err = run_cli(capsys, "design", "poses", "--model", "3prs", "--dof", "5", "--poses", 8, "--starts", 2,
+                           "--holdout", 3, "--holdout-out", held, "--out", tmp_path / "plan2.csv")
+    assert code == 0, err
+    held_tasks, held_metadata = design.read_plan(str(held), robot)
+    assert held_tasks.shape == (3, 3) and "held-out" in held_metadata["role"]
+    code, _, err = run_cli(capsys, "design", "poses", "--model", "3prs", "--dof", "5", "--poses", 8, "--holdout", 3,
+                           "--out", tmp_path / "plan3.csv")
+    assert code == 2 and "--holdout-out" in err and not (tmp_path / "plan3.csv").exists()
     # The gradient steps cannot keep these constraints; a missing function is named.
     for extra, message in ((["--steps", 3, "--min-separation", 0.2], "steps=0"),
                            (["--visible", f"{tmp_path}/none.py:visible"], "not found"),

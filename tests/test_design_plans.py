@@ -206,3 +206,22 @@ def test_exchange_plan_is_a_local_optimum_of_the_predicted_error(problem):
     for i in chosen:
         for c in set(range(len(information))) - set(chosen):
             assert max_error(total - information[i] + information[c]) >= best * (1 - 1e-7)
+
+
+def test_held_out_poses_are_interior_and_away_from_the_plan(problem):
+    robot = problem.manipulator
+    low, high = (np.asarray(b) for b in robot.output_range_bounds)
+    plan = np.asarray(design.exchange_plan(problem, 8, "d").tasks)
+    held, actuators = design.holdout_poses(problem, plan, 4, interior=0.2, stroke_margin=0.01)
+    assert held.shape == (4, 3) and actuators.shape == (4, 3)
+    fractions = (held - low) / (high - low)
+    assert np.all(fractions >= 0.2 - 1e-12) and np.all(fractions <= 0.8 + 1e-12)
+    planned = (plan - low) / (high - low)
+    assert np.min(np.max(np.abs(fractions[:, None] - planned[None]), axis=-1)) > 0.1
+    assert len({tuple(p) for p in np.round(held, 12)}) == 4
+    lower, upper = (np.asarray(b) for b in robot.stroke_bounds)
+    assert np.all(actuators >= lower + 0.01) and np.all(actuators <= upper - 0.01)
+    ik = jaxcal.inverse_kinematics(robot, robot.nominal_parameters(), held)
+    np.testing.assert_allclose(actuators, ik.actuators, atol=1e-12)
+    with pytest.raises(jaxcal.JaxcalInputError, match="interior"):
+        design.holdout_poses(problem, plan, 4, interior=0.5)

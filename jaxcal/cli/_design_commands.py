@@ -1,6 +1,7 @@
 """``jaxcal design poses``, ``jaxcal design structure`` and ``jaxcal simulate --plan``: design
 studies (:mod:`jaxcal.design`) on the command line."""
 
+import os
 
 from .._errors import JaxcalInputError
 from .._manipulator import nominal_parameters_of
@@ -39,6 +40,9 @@ def add_parsers(command, model_option) -> None:
     poses.add_argument("--include", metavar="PLAN.csv",
                        help="poses the plan must contain (home, fixtures): a plan file's task coordinates")
     _constraint_options(poses)
+    poses.add_argument("--holdout", type=int, default=0, metavar="H",
+                       help="also choose H interior poses away from the plan, to measure for validation (0)")
+    poses.add_argument("--holdout-out", metavar="HELD.csv", help="plan CSV of the held-out poses (with --holdout)")
     poses.add_argument("--predict", choices=("ls", "tsvd", "re", "map"), metavar="METHOD",
                        help="also predict the max position error after calibrating the plan with METHOD (ls, tsvd, "
                        "re at the expected-GCV parameter, map): median and p90 over simulated machines")
@@ -165,6 +169,12 @@ def design_poses(args) -> None:
         if getattr(args, option) < least:
             raise JaxcalInputError(f"--{option} must be at least {least}, got {getattr(args, option)}")
     constraints = _constraints(args)
+    if args.holdout < 0 or bool(args.holdout) != bool(args.holdout_out):
+        raise JaxcalInputError("--holdout H (H >= 1) and --holdout-out FILE go together")
+    if args.holdout_out:
+        check_output_path(args.holdout_out, args.force)
+        if os.path.abspath(args.holdout_out) == os.path.abspath(args.out):
+            raise JaxcalInputError("--holdout-out must differ from --out")
     if args.validate and args.validate < 50:
         raise JaxcalInputError(f"--validate takes T >= 50 trials, got {args.validate}")
     given, text = instrument(args)
@@ -228,7 +238,16 @@ def design_poses(args) -> None:
                 "criterion": args.criterion, "value": repr(float(result.value)),
                 "steps": args.steps, "starts": args.starts, "seed": args.seed,
                 **({"include": args.include} if args.include else {}), **_constraint_metadata(args)}
+    if args.holdout:
+        held, held_actuators = design.holdout_poses(problem, result.tasks, args.holdout,
+                                                    stroke_margin=constraints["stroke_margin"],
+                                                    visible=constraints["visible"])
+        payload["holdout"] = {"poses": args.holdout, "out": args.holdout_out}
     design.write_plan(args.out, manipulator, result.tasks, result.actuators, metadata, args.force)
+    if args.holdout:
+        design.write_plan(args.holdout_out, manipulator, held, held_actuators,
+                          {**metadata, "role": "held-out poses for validation (not for calibrate)", "plan": args.out},
+                          args.force)
     better = "higher" if criterion.higher_is_better else "lower"
     lines = [
         f"{args.criterion} ({criterion.title}; {better} is better) of plans of {args.poses} poses of "
@@ -250,7 +269,7 @@ def design_poses(args) -> None:
                      f"median {p['median_max_tilt_rad'] * 1e6:.1f} urad")
     if args.validate:
         lines += _validation_lines(payload["validation"])
-    lines.append(f"wrote {args.out}")
+    lines.append(f"wrote {args.out}" + (f" and {args.holdout} held-out poses to {args.holdout_out}" if args.holdout else ""))
     emit(args, payload, "\n".join(lines))
 
 

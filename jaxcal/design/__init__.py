@@ -22,6 +22,7 @@ from ._indices import (
 )
 from .._io import plan_csv, read_plan, write_plan
 from ._plans import PlanOptimisation, optimise_plan, plan_feasibility, random_plans
+from ._holdout import holdout_poses
 from ._estimator_error import ESTIMATORS, EstimatorError, estimator_error, estimator_errors
 from ._selection import PlanSelection, default_candidates, exchange_plan
 from ._sequential import NextPoses, measured_tasks, next_poses
@@ -78,6 +79,7 @@ __all__ = [
     "estimator_error",
     "estimator_errors",
     "exchange_plan",
+    "holdout_poses",
     "indices_of_rows",
     "measured_tasks",
     "measurements_at",

@@ -197,6 +197,16 @@ def _visible(visible, poses, count):
     return seen
 
 
+def admissible(manipulator, rows, stroke_margin: float = 0.0, visible=None):
+    """(P,) which poses of ``rows`` (a :class:`jaxcal.design.PoseRows`) keep the stroke margin
+    (m or rad) and are ``visible`` (a function of the platform poses, or None)."""
+    lower, upper = (np.asarray(b) for b in manipulator.stroke_bounds)
+    inside = ~np.any((rows.actuators < lower + stroke_margin) | (rows.actuators > upper - stroke_margin), axis=-1)
+    if visible is not None:
+        inside &= _visible(visible, rows.poses, len(inside))
+    return inside
+
+
 def exchange_plan(
     problem: DesignProblem,
     n_poses: int,
@@ -264,12 +274,9 @@ def exchange_plan(
             f"(inverse kinematics outside the stroke or the working mode, or forward kinematics not converged), "
             f"first row {int(bad[0])}: {candidates[bad[0]].tolist()}"
         )
-    lower, upper = (np.asarray(b) for b in manipulator.stroke_bounds)
     excluded = np.zeros(len(tasks), bool)
-    excluded[fixed:] |= np.any((rows.actuators[fixed:] < lower + stroke_margin)
-                               | (rows.actuators[fixed:] > upper - stroke_margin), axis=-1)
-    if visible is not None:
-        excluded[fixed:] |= ~_visible(visible, rows.poses[fixed:], len(candidates))
+    excluded[fixed:] = ~admissible(manipulator, rows._replace(actuators=rows.actuators[fixed:],
+                                                              poses=rows.poses[fixed:]), stroke_margin, visible)
     low, high = (np.asarray(b) for b in manipulator.output_range_bounds)
     fractions = (tasks - low) / (high - low)
     near = np.max(np.abs(fractions[:, None] - fractions[None]), axis=-1) < min_separation
