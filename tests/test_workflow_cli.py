@@ -73,3 +73,32 @@ def test_evaluate_rejects_a_file_for_another_model(capsys, simulated):
     _, _, truth = simulated
     code, _, err = run(capsys, "evaluate", "--model", "ru-pus-prs", "--params", truth, "--truth", truth)
     assert code == 2 and "is for model '3prs', not 'ru-pus-prs'" in err
+
+
+def test_evaluate_checks_a_calibration_on_held_out_measurements(tmp_path, capsys):
+    # 30 simulated poses: 24 calibrate, the other 6 (held out, the same machine) check the
+    # result: after calibration their residuals are about the noise (RMS in noise std near 1),
+    # before it over a hundred times that.
+    code, _, err = run(capsys, "simulate", "--model", "3prs", "--dof", "6", "--poses", 30, "--seed", 7,
+                       "--out", tmp_path / "all.csv", "--truth", tmp_path / "truth.json")
+    assert code == 0, err
+    lines = (tmp_path / "all.csv").read_text().splitlines()
+    header = [line for line in lines if line.startswith("#")]
+    body = [line for line in lines if not line.startswith("#")]
+    (tmp_path / "cal.csv").write_text("\n".join(header + body[:25]) + "\n")
+    (tmp_path / "held.csv").write_text("\n".join(header + body[:1] + body[25:]) + "\n")
+    code, _, err = run(capsys, "calibrate", tmp_path / "cal.csv", "--model", "3prs", "--out", tmp_path / "r.json")
+    assert code == 0, err
+    code, out, err = run(capsys, "evaluate", "--model", "3prs", "--params", tmp_path / "r.json",
+                         "--measurements", tmp_path / "held.csv", "--json")
+    assert code == 0, err
+    payload = json.loads(out)
+    assert payload["poses"] == 6 and payload["components"] == ["x", "y", "z", "alpha", "beta", "gamma"]
+    assert payload["after"]["rms_in_noise_std"] < 3 < 30 < payload["before"]["rms_in_noise_std"]
+    for argv in ([], ["--truth", tmp_path / "truth.json", "--measurements", tmp_path / "held.csv"]):
+        code, _, err = run(capsys, "evaluate", "--model", "3prs", "--params", tmp_path / "r.json", *argv)
+        assert code == 2 and "one of the two" in err
+    framed = tmp_path / "framed.csv"
+    framed.write_text("# frame: instrument\n" + "\n".join(lines) + "\n")
+    code, _, err = run(capsys, "evaluate", "--model", "3prs", "--params", tmp_path / "r.json", "--measurements", framed)
+    assert code == 2 and "base frame" in err

@@ -153,7 +153,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("evaluate", "output errors before and after calibration over the output range")
     model_option(p)
     p.add_argument("--params", required=True, help="result.json of jaxcal calibrate")
-    p.add_argument("--truth", required=True, help="truth.json of jaxcal simulate")
+    p.add_argument("--truth", help="truth.json of jaxcal simulate: the errors over the output range")
+    p.add_argument("--measurements", metavar="HELD.csv",
+                   help="instead of --truth: a measurement file the calibration did not use (held-out poses), "
+                   "whose residuals before and after calibration are reported")
     p.add_argument("--points-per-axis", type=int, default=7, help="target grid size per axis (7)")
     p.add_argument("--align", action="store_true",
                    help="also the errors after the best rigid motion of the achieved onto the target tool points "

@@ -296,13 +296,55 @@ def _instrument_frame_warning(payload) -> str:
     )
 
 
+def _evaluate_held_out(args, manipulator, identified) -> None:
+    """``evaluate --measurements``: the residuals of held-out measurements against the nominal
+    and the calibrated model (a pose file in the base frame at a declared point)."""
+    import numpy as np
+
+    import jaxcal
+    from .._io import read_measurements
+
+    file = read_measurements(args.measurements, manipulator)
+    frame, point, point_std = file.frames(manipulator)
+    if file.instrument is not None or frame != "base" or point is None or point_std is not None:
+        raise JaxcalInputError(f"{args.measurements}: evaluate --measurements takes pose measurements in the base "
+                               "frame at a declared point (no '# measurement:' instrument, '# frame: instrument' or "
+                               "unknown point)")
+    measurement = file.measurement(manipulator)
+    actuators, measured = np.asarray(file.data.actuators), np.asarray(file.data.measured)
+    units = ["um" if u == "m" else "urad" for u in measurement.component_units]  # both 1e6 of SI
+    stds = np.asarray(measurement.standard_deviations)
+    rows, payload = [], {"model": manipulator.name, "measurements": args.measurements, "poses": int(len(actuators)),
+                         "components": list(measurement.component_names)}
+    for label, params in (("before", nominal_parameters_of(manipulator)), ("after", identified)):
+        predicted, ok = (np.asarray(a) for a in jaxcal.predict_measurements(manipulator, params, actuators, measurement))
+        if not np.all(ok):
+            raise ComputationFailed(f"the {label} model's forward kinematics does not reach row "
+                                    f"{int(np.flatnonzero(~ok)[0]) + 1} of {args.measurements}")
+        residual = measured - predicted
+        rms, largest = np.sqrt(np.mean(residual**2, axis=0)), np.max(np.abs(residual), axis=0)
+        in_std = float(np.sqrt(np.mean((residual / stds) ** 2)))
+        payload[label] = {"rms": rms.tolist(), "max_abs": largest.tolist(), "rms_in_noise_std": in_std}
+        cells = ", ".join(f"{n} {r * 1e6:.3f} / {m * 1e6:.3f} {u}" for n, r, m, u
+                          in zip(measurement.component_names, rms, largest, units))
+        rows.append(f"  {label:<6} {cells}; RMS {in_std:.3g} noise std")
+    emit(args, payload, "\n".join(
+        [f"residuals of the {len(actuators)} held-out measurements of {args.measurements} against {manipulator.name}'s "
+         f"predictions (RMS / max |r|; the noise alone gives an RMS of 1 noise std):", *rows]))
+
+
 def evaluate(args) -> None:
     import jaxcal
 
     manipulator = model(args)
+    if (args.truth is None) == (args.measurements is None):
+        raise JaxcalInputError("evaluate takes --truth truth.json (a simulation) or --measurements HELD.csv "
+                               "(held-out measurements), one of the two")
     if args.points_per_axis < 2:
         raise JaxcalInputError("--points-per-axis must be at least 2")
     identified = jaxcal.read_parameters(args.params, manipulator)
+    if args.measurements is not None:
+        return _evaluate_held_out(args, manipulator, identified)
     true = jaxcal.read_parameters(args.truth, manipulator)
     targets = jaxcal.task_grid(manipulator, args.points_per_axis)
     before = jaxcal.output_errors(manipulator, nominal_parameters_of(manipulator), true, targets).statistics()
