@@ -30,7 +30,7 @@ import sys
 import traceback
 import warnings
 
-from .._errors import IdentificationError, JaxcalInputError
+from .._errors import JaxcalError, JaxcalInputError
 from .._model_errors import describe_model_error, loaded_model_files
 from . import _calibration_commands, _design_commands, _model_commands, _study_commands
 from ._common import MEASUREMENT_HELP, ComputationFailed
@@ -310,7 +310,7 @@ def main(argv=None) -> int:
     except JaxcalInputError as error:
         print(f"jaxcal {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (ComputationFailed, IdentificationError) as error:
+    except (ComputationFailed, JaxcalError) as error:  # a jaxcal computation that failed (input errors above)
         print(f"jaxcal {args.command}: failed: {error}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:

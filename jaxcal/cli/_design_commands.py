@@ -194,8 +194,6 @@ def design_poses(args) -> None:
     include = None if args.include is None else design.read_plan(args.include, manipulator)[0]
     result = design.optimise_plan(problem, args.poses, args.criterion, args.steps, args.starts, optimisation_key,
                                   include=include, **constraints)
-    if not bool(np.all(design.pose_rows(problem, result.tasks).reached)):
-        raise ComputationFailed("the optimised plan has a pose the nominal inverse kinematics does not reach")
     candidates = len(design.default_candidates(problem, args.poses))
     optimised = result.indices
     random_index = jax.tree_util.tree_map(lambda a: a[1], result.start_indices)
@@ -422,9 +420,6 @@ def design_next(args) -> None:
     constraints = _constraints(args)
     file = read_measurements(args.measurements, manipulator)
     setup = measurement_setup(file, manipulator)
-    if getattr(setup.measurement, "touches", False):
-        raise JaxcalInputError(f"{args.measurements} holds contacts: their poses are wherever the machine touches, so "
-                               "there are no next poses to plan")
     problem = design.design_problem(setup.manipulator, measurement=setup.measurement)
     rows = np.asarray(file.data.row_weights) > 0
     result = design.next_poses(problem, np.asarray(file.data.actuators)[rows], args.poses, args.criterion,

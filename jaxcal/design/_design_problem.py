@@ -133,6 +133,14 @@ def tool_frame_jacobian(manipulator, params, identified: tuple, targets, tool_po
     return _tool_frame_rows(manipulator, params, identified, ik, tool_point)
 
 
+def stroke_violation(manipulator, actuators):
+    """(...,) the squared distance (m^2, or rad^2) of the commands ``actuators`` (..., n_act)
+    outside the stroke: zero inside it."""
+    lower, upper = manipulator.stroke_bounds
+    outside = jnp.maximum(lower - actuators, 0.0) + jnp.maximum(actuators - upper, 0.0)
+    return jnp.sum(outside**2, axis=-1)
+
+
 def plan_rows(manipulator, params, measurement, identified: tuple, tasks):
     """``(J_w (N * dof, n), reached (N,), actuators (N, n_act))`` at the poses ``tasks``: the
     weighted identification Jacobian, whether each pose is reached, and its commands by the

@@ -40,7 +40,7 @@ def holdout_poses(problem: DesignProblem, plan, count: int, interior: float = 0.
     fractions = (np.asarray(task_grid(manipulator, points_per_axis)) - low) / (high - low)
     candidates = low + (high - low) * (interior + (1.0 - 2.0 * interior) * fractions)
     rows = pose_rows(problem, candidates)
-    usable = admissible(manipulator, rows, stroke_margin, visible)
+    usable = admissible(manipulator, rows.actuators, rows.poses, stroke_margin, visible)
     if np.count_nonzero(usable) < count:
         raise JaxcalInputError(f"{np.count_nonzero(usable)} of the {len(candidates)} interior candidates are admissible, "
                                f"fewer than the {count} held-out poses asked for")

@@ -49,7 +49,7 @@ import optax
 from .._arrays import array_namespace, device_array
 from .._errors import JaxcalError, JaxcalInputError
 from .._kinematics import inverse_kinematics, sample_tasks
-from ._design_problem import DesignProblem, check_plan_size, plan_rows, pose_rows
+from ._design_problem import DesignProblem, check_plan_size, plan_rows, pose_rows, stroke_violation
 from ._indices import CRITERIA, PlanIndices, check_criterion, indices_of_rows, spectral_indices
 from ._selection import exchange_plan
 
@@ -71,9 +71,7 @@ def plan_feasibility(manipulator, params, tasks):
     reached (inverse kinematics of ``params`` converged inside the stroke, in the working mode),
     and the squared distance (m^2) of its actuator commands outside the stroke."""
     ik = inverse_kinematics(manipulator, params, tasks)
-    lower, upper = manipulator.stroke_bounds
-    outside = jnp.maximum(lower - ik.actuators, 0.0) + jnp.maximum(ik.actuators - upper, 0.0)
-    return ik.converged & ik.within_stroke, jnp.sum(outside**2, axis=-1)
+    return ik.converged & ik.within_stroke, stroke_violation(manipulator, ik.actuators)
 
 
 @eqx.filter_jit
@@ -95,8 +93,7 @@ def _loss_and_feasible(problem, criterion, fractions):
         _, s, vt = jnp.linalg.svd(jacobian, full_matrices=False)
     else:
         s, vt = jnp.linalg.svd(jacobian, compute_uv=False), None
-    lower, upper = problem.manipulator.stroke_bounds
-    violation = jnp.sum((jnp.maximum(lower - actuators, 0.0) + jnp.maximum(actuators - upper, 0.0)) ** 2)
+    violation = jnp.sum(stroke_violation(problem.manipulator, actuators))
     loss = CRITERIA[criterion].loss(spectral_indices(problem, s, vt, jacobian.shape[0])) + STROKE_PENALTY * violation
     return loss, jnp.all(ok)
 
@@ -309,6 +306,9 @@ def optimise_plan(
         plans = np.array(plans)
         plans[:, :fixed] = include  # exactly as given, not through their fractions of the range
         rows = pose_rows(problem, plans)
+        if not bool(np.all(rows.reached)):
+            raise JaxcalError(f"an optimised plan of {problem.manipulator.name} has a pose the nominal inverse "
+                              "kinematics does not reach inside the stroke")
         indices = jax.device_get(indices_of_rows(problem, rows.blocks))
         history = _history_values(criterion, losses)
     values = pick(indices)

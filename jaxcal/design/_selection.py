@@ -197,13 +197,14 @@ def _visible(visible, poses, count):
     return seen
 
 
-def admissible(manipulator, rows, stroke_margin: float = 0.0, visible=None):
-    """(P,) which poses of ``rows`` (a :class:`jaxcal.design.PoseRows`) keep the stroke margin
-    (m or rad) and are ``visible`` (a function of the platform poses, or None)."""
+def admissible(manipulator, actuators, poses, stroke_margin: float = 0.0, visible=None):
+    """(P,) which poses, with nominal commands ``actuators`` (P, n_act) and platform poses
+    ``poses`` (P, 6), keep the stroke margin (m or rad) and are ``visible`` (a function of the
+    platform poses, or None)."""
     lower, upper = (np.asarray(b) for b in manipulator.stroke_bounds)
-    inside = ~np.any((rows.actuators < lower + stroke_margin) | (rows.actuators > upper - stroke_margin), axis=-1)
+    inside = ~np.any((actuators < lower + stroke_margin) | (actuators > upper - stroke_margin), axis=-1)
     if visible is not None:
-        inside &= _visible(visible, rows.poses, len(inside))
+        inside &= _visible(visible, poses, len(inside))
     return inside
 
 
@@ -275,8 +276,7 @@ def exchange_plan(
             f"first row {int(bad[0])}: {candidates[bad[0]].tolist()}"
         )
     excluded = np.zeros(len(tasks), bool)
-    excluded[fixed:] = ~admissible(manipulator, rows._replace(actuators=rows.actuators[fixed:],
-                                                              poses=rows.poses[fixed:]), stroke_margin, visible)
+    excluded[fixed:] = ~admissible(manipulator, rows.actuators[fixed:], rows.poses[fixed:], stroke_margin, visible)
     low, high = (np.asarray(b) for b in manipulator.output_range_bounds)
     fractions = (tasks - low) / (high - low)
     near = np.max(np.abs(fractions[:, None] - fractions[None]), axis=-1) < min_separation

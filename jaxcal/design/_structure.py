@@ -30,7 +30,7 @@ import optax
 
 from .._errors import JaxcalInputError
 from .._kinematics import inverse_kinematics
-from ._design_problem import DesignProblem, with_geometry
+from ._design_problem import DesignProblem, stroke_violation, with_geometry
 from ._indices import predicted_error
 from .._manipulator import nominal_parameters_of
 
@@ -78,9 +78,7 @@ def workspace_margins(problem: DesignProblem, names: tuple, values):
     phi_x = jax.vmap(lambda x, q: jax.jacfwd(manipulator.constraint, argnums=0)(x, q, params))(
         ik.configuration, ik.actuators)
     s = jnp.linalg.svd(phi_x, compute_uv=False)
-    lower, upper = manipulator.stroke_bounds
-    outside = jnp.maximum(lower - ik.actuators, 0.0) + jnp.maximum(ik.actuators - upper, 0.0)
-    return s[:, 0] / s[:, -1], jnp.sum(outside**2, axis=-1), ik.converged & ik.within_stroke
+    return s[:, 0] / s[:, -1], stroke_violation(manipulator, ik.actuators), ik.converged & ik.within_stroke
 
 
 class StructureGradient(eqx.Module):
