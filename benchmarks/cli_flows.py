@@ -2,7 +2,8 @@
 
 Each flow runs as the user runs it, a fresh ``jaxcal`` process, under ``/usr/bin/time`` (user +
 system CPU-seconds and wall seconds) and ``JAX_LOG_COMPILES=1`` (programs built: JAX's
-``Compiling`` records; those the persistent cache served: its ``cache hit`` records). Cold is an
+``Compiling`` records, a program lowered for jaxcal's program store counted once; those the
+persistent cache served: its ``cache hit`` records). Cold is an
 empty compilation cache, warm the same command again. The baseline, in the same run, is
 ``python -c "import jax"``: a warm command's CPU time is reported as a ratio to it.
 
@@ -46,7 +47,9 @@ def measure(argv, cache: str, cwd: str) -> dict:
     return {
         "cpu_s": round(user + system, 2),
         "wall_s": wall,
-        "programs": done.stderr.count("\nCompiling ") + done.stderr.startswith("Compiling "),
+        # ``jit(stored_NAME)`` is NAME lowered for jaxcal's program store, compiled as jit(NAME).
+        "programs": len([line for line in done.stderr.splitlines()
+                         if line.startswith("Compiling ") and not line.startswith("Compiling jit(stored_")]),
         "loaded_from_cache": done.stderr.count("Persistent compilation cache hit"),
     }
 

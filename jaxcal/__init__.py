@@ -11,6 +11,7 @@ from ._batch import concatenate_problems, identify_batch, problem_batch, repeat_
 from ._calibration import CalibrationResult, calibrate, unseen_directions
 from ._compensation_table import CompensationTable, InterpolationError, compensation_table, interpolate, interpolation_error
 from ._config import configure, enable_compilation_cache
+from ._programs import enable_program_store
 from ._data import CalibrationData
 from ._errors import IdentificationError, JaxcalError, JaxcalInputError
 from ._evaluation import OutputErrors, OutputErrorStatistics, output_error_statistics, output_errors
@@ -160,6 +161,7 @@ __all__ = [
     "datum_true_parameters",
     "default_grid",
     "enable_compilation_cache",
+    "enable_program_store",
     "flatten_parameters",
     "forward_kinematics",
     "gauge_directions",

@@ -26,17 +26,18 @@ from ._manipulator import nominal_parameters_of
 from ._methods import DEFAULT_DIVERGENCE_FACTOR, DEFAULT_MAX_ITERATIONS, DEFAULT_STEP_TOLERANCE
 from ._problem import CalibrationProblem
 from ._solvers import stack_size, stack_solvers
+from ._programs import program
 
 
 _options = IdentificationOptions.checked
 
 
-@eqx.filter_jit
+@program
 def _sweep_program(problem, solvers, options):
     return eqx.filter_vmap(lambda solver: identification_loop(problem, solver, options))(solvers)
 
 
-@eqx.filter_jit
+@program
 def _identify_batch_program(problems, solvers, options):
     return eqx.filter_vmap(lambda problem, solver: identification_loop(problem, solver, options))(problems, solvers)
 
@@ -119,7 +120,7 @@ def _batch_size(problems: CalibrationProblem) -> int:
     return shape[0]
 
 
-@eqx.filter_jit
+@program
 def _problem_batch(manipulator, measurement, data, identified, second_stage, start, reference, robust, prior):
     return eqx.filter_vmap(
         lambda d: CalibrationProblem(manipulator, measurement, d, identified, start, reference, second_stage, robust, prior)
@@ -169,27 +170,27 @@ def map_arrays(fn, tree, *others):
 
 # The batch helpers are compiled as one program each: run op by op, every array of a problem
 # (a few dozen) compiled a broadcast or a concatenation of its own shape.
-@eqx.filter_jit
+@program
 def _repeat(tree, count: int):
     return map_arrays(lambda a: jnp.broadcast_to(a, (count, *a.shape)), tree)
 
 
-@eqx.filter_jit
+@program
 def _concatenate(trees):
     return map_arrays(lambda *leaves: jnp.concatenate(leaves), *trees)
 
 
-@eqx.filter_jit
+@program
 def _pad_with_last(tree, count: int):
     return map_arrays(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], count, axis=0)]), tree)
 
 
-@eqx.filter_jit
+@program
 def _chunk(tree, start, size: int):
     return map_arrays(lambda a: jax.lax.dynamic_slice_in_dim(a, start, size), tree)
 
 
-@eqx.filter_jit
+@program
 def _first(tree, size: int):
     return map_arrays(lambda a: a[:size], tree)
 

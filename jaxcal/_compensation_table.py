@@ -29,6 +29,7 @@ from ._evaluation import pose_errors
 from ._kinematics import forward_kinematics, inverse_kinematics
 from ._manipulator import AbstractManipulator, nominal_parameters_of, tool_point_of
 from ._parameters import AbstractParameters
+from ._programs import program
 
 
 class CompensationTable(eqx.Module):
@@ -118,7 +119,7 @@ def compensation_table(manipulator: AbstractManipulator, params: AbstractParamet
     return CompensationTable(tuple(device_array(a) for a in axes), device_array(tasks), actuators, corrections, reachable)
 
 
-@eqx.filter_jit
+@program
 def _table_commands(manipulator, params, tasks):
     """``(actuators, corrections, reachable)`` of the table at the nodes ``tasks``: one program."""
     ik = inverse_kinematics(manipulator, params, tasks)
@@ -132,7 +133,7 @@ def _table_commands(manipulator, params, tasks):
     )
 
 
-@eqx.filter_jit
+@program
 def interpolate(table: CompensationTable, tasks, values: str = "actuators"):
     """Multilinear interpolation of the table's ``values`` (``"actuators"`` or
     ``"corrections"``) at ``tasks`` (N, n_task): ``(values (N, n_actuators), ok (N,))``, ok
@@ -200,7 +201,7 @@ def interpolation_error(
     )
 
 
-@eqx.filter_jit
+@program
 def _midpoint_errors(manipulator, params, table, values, tool_point, midpoints):
     """``(position, orientation, tilt, command error, ok)`` (M,) each at the ``midpoints``
     (M, n_task) when the controller interpolates ``values``: one program."""

@@ -31,6 +31,8 @@ import warnings
 
 import jax
 
+from ._programs import enable_program_store
+
 _OPENBLAS_SETTERS = (
     "scipy_openblas_set_num_threads64_",
     "scipy_openblas_set_num_threads",
@@ -108,9 +110,11 @@ def configure(*, single_threaded: bool = True, compilation_cache: str = None) ->
         enable_compilation_cache(compilation_cache)
 
 
-def enable_compilation_cache(directory) -> None:
+def enable_compilation_cache(directory, *, store_programs: bool = True) -> None:
     """Keep every compiled XLA program in ``directory`` (created private, mode 0700), so that a
-    later process with the same programs loads them instead of compiling.
+    later process with the same programs loads them instead of compiling; with
+    ``store_programs``, jaxcal's traced programs too, in ``directory/jaxcal-programs`` (see
+    :func:`jaxcal.enable_program_store`), so that it does not trace them again either.
 
     Every program is kept (no minimum compile time or size): ``jaxcal reproduce --quick``
     writes about 330 programs, 4 MB, and a second run compiles none. JAX treats the directory
@@ -123,6 +127,8 @@ def enable_compilation_cache(directory) -> None:
     jax.config.update("jax_compilation_cache_dir", directory)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    if store_programs:
+        enable_program_store(os.path.join(directory, "jaxcal-programs"))
 
 
 __all__ = ["configure", "enable_compilation_cache", "require_float64"]

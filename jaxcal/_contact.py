@@ -16,7 +16,6 @@ contact has components (a 3-PRS and a fixed point) touches at isolated poses onl
 varies, and the base sets say so.
 """
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -25,6 +24,7 @@ from ._kinematics import forward_kinematics
 from ._manipulator import AbstractManipulator
 from ._measurement import AbstractMeasurement
 from ._parameters import AbstractParameters
+from ._programs import program
 
 #: Gauss-Newton steps of :func:`touching_actuators`, and the residual (in the reading's units,
 #: m) below which a pose counts as touching.
@@ -36,7 +36,7 @@ def touches(measurement: AbstractMeasurement) -> bool:
     return bool(measurement.touches)
 
 
-@eqx.filter_jit
+@program
 def touching_actuators(
     manipulator: AbstractManipulator, params: AbstractParameters, measurement: AbstractMeasurement, actuators
 ):

@@ -32,6 +32,7 @@ from ._kinematics import forward_kinematics, inverse_kinematics, task_coordinate
 from ._manipulator import AbstractManipulator, tool_point_of
 from ._parameters import AbstractParameters
 from ._rotation import rigid_alignment, rotation_from_angles
+from ._programs import program
 
 
 class OutputErrors(eqx.Module):
@@ -169,7 +170,7 @@ def _moved(pose, rotation, translation, tool_point):
     return jnp.concatenate([point - r @ tool_point, angles_from_rotation(r)])
 
 
-@eqx.filter_jit
+@program
 def output_errors(
     manipulator: AbstractManipulator,
     model_params: AbstractParameters,
@@ -214,7 +215,7 @@ def output_errors(
     return OutputErrors(*(jnp.where(ok, e, jnp.nan) for e in errors), ok, jnp.where(ok[:, None], task_error, jnp.nan))
 
 
-@eqx.filter_jit
+@program
 def output_error_statistics(
     manipulator: AbstractManipulator, model_params, true_params, targets, true_batched: bool = False,
     align: bool = False,

@@ -37,6 +37,7 @@ from ._kinematics import inverse_kinematics, sample_tasks, within_stroke
 from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._measurement import AbstractMeasurement, Measurement
 from ._parameters import parameter_indices, parameter_names
+from ._programs import program
 
 #: Default relative tolerance on singular values for the numerical rank.
 RANK_RTOL = 1e-8
@@ -263,7 +264,7 @@ def _base_set_poses(manipulator: AbstractManipulator, n_poses: int, seed: int, g
     return _base_set_program(manipulator, n_poses, seed, generic)
 
 
-@eqx.filter_jit
+@program
 def _base_set_program(manipulator, n_poses: int, seed: int, generic: bool):
     from ._simulation import perturb_parameters
 

@@ -51,6 +51,7 @@ from ._parameters import AbstractParameters
 from ._problem import CalibrationProblem, Linearisation
 from ._robust import REWEIGHT_TOLERANCE, data_residual_weights, reweighted
 from ._solvers import AbstractSolver, LinearStep, as_stacked
+from ._programs import program
 
 
 class RESULTS(eqx.Enumeration):
@@ -329,7 +330,7 @@ def _finish(problem, state, options) -> "IdentificationResult":
     )
 
 
-@eqx.filter_jit
+@program
 def identification_loop(problem, solver, options: IdentificationOptions) -> "IdentificationResult":
     """The identification of ``problem`` with ``solver`` in one compiled program, the loop a
     ``lax.while_loop`` (what :func:`identify` runs under a trace, without the argument
@@ -361,7 +362,7 @@ def _with_parameters(problem, outcome):
     return state, going, x, problem.parameters(x)
 
 
-@eqx.filter_jit
+@program
 def _begin_program(problem, solver, options, axes):
     return _mapped(lambda p, s: _with_parameters(p, _begin(p, s, options)), axes)(problem, solver)
 
@@ -375,19 +376,19 @@ def _advance_lane(problem, solver, options, state, x, rows):
     return _with_parameters(problem, (state, _keep_going(problem, state, options), _next_point(problem, state, options)))
 
 
-@eqx.filter_jit
+@program
 def _advance_program(problem, solver, options, state, x, rows, axes):
     return _mapped(lambda p, s, st, y, r: _advance_lane(p, s, options, st, y, r), axes, 0, 0, 0)(
         problem, solver, state, x, rows
     )
 
 
-@eqx.filter_jit
+@program
 def _finish_program(problem, state, options, axes):
     return _mapped(lambda p, st: _finish(p, st, options), None if axes is None else axes[:1], 0)(problem, state)
 
 
-@eqx.filter_jit
+@program
 def _rows_of_lanes(problem, params, configurations, problem_axis):
     return eqx.filter_vmap(lambda p, q, c: p.rows_at(q, c), in_axes=(problem_axis, 0, 0))(problem, params, configurations)
 

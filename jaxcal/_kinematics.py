@@ -19,6 +19,7 @@ from ._manipulator import AbstractManipulator, tool_point_of
 from ._parameters import AbstractParameters
 from ._root import NewtonOptions, newton_root
 from ._rotation import rotation_from_angles
+from ._programs import program
 
 #: Largest constraint residual (m) at which a Newton solution counts as converged.
 RESIDUAL_TOLERANCE = 1e-10
@@ -75,7 +76,7 @@ def tool_pose(pose, tool_point):
     return jnp.concatenate([pose[:3] + offset, pose[3:]])
 
 
-@eqx.filter_jit
+@program
 def tool_poses(manipulator: AbstractManipulator, poses):
     """The tool poses (N, 6) of platform poses (N, 6) (:func:`tool_pose` at
     :func:`jaxcal.tool_point_of`), one compiled program."""
@@ -115,7 +116,7 @@ def within_stroke(manipulator: AbstractManipulator, actuators):
 OUTPUT_RANGE_SLACK = 1e-12
 
 
-@eqx.filter_jit
+@program
 def within_output_range(manipulator: AbstractManipulator, tasks):
     """Whether task coordinates (..., n_task), m or rad, lie inside the output range: (...,) bool."""
     lower, upper = manipulator.output_range_bounds
@@ -140,7 +141,7 @@ def _is_converged(residual):
     return jnp.isfinite(size) & (size <= RESIDUAL_TOLERANCE), size
 
 
-@eqx.filter_jit
+@program
 def forward_kinematics(
     manipulator: AbstractManipulator,
     params: AbstractParameters,
@@ -196,7 +197,7 @@ def forward_kinematics(
     )
 
 
-@eqx.filter_jit
+@program
 def inverse_kinematics(
     manipulator: AbstractManipulator,
     params: AbstractParameters,

@@ -29,6 +29,7 @@ import numpy as np
 from ._arrays import device_array
 from ._errors import JaxcalInputError
 from ._parameters import AbstractParameters, parameter_names
+from ._programs import program
 
 POSE_COMPONENT_NAMES = ("x", "y", "z", "alpha", "beta", "gamma")
 POSE_COMPONENT_UNITS = ("m", "m", "m", "rad", "rad", "rad")
@@ -169,7 +170,7 @@ def _strong_float64(params: AbstractParameters) -> AbstractParameters:
     return jax.tree_util.tree_map(lambda leaf: jnp.asarray(leaf, dtype=jnp.float64), params)
 
 
-@eqx.filter_jit
+@program
 def _nominal_program(manipulator: AbstractManipulator) -> AbstractParameters:
     return _strong_float64(manipulator.nominal_parameters())
 

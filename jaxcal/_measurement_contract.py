@@ -28,7 +28,6 @@ given, and otherwise positions within 0.3 m of the origin and angles within 0.5 
 
 from typing import NamedTuple
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -40,6 +39,7 @@ from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._measurement import AbstractMeasurement
 from ._model_errors import own_errors_named
 from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
+from ._programs import program
 
 #: Tolerance of jit against eager and of vmap against a loop, relative to the readings' size.
 EXECUTION_TOLERANCE = 1e-12
@@ -201,7 +201,7 @@ def _check_reading(m, own, poses, dof, label) -> float:
     if np.max(np.abs(np.asarray(m.measure(poses[0])) - np.asarray(m.read(poses[0], m.nominal_parameters())))) != 0.0:
         _fail(label, "measure(pose) differs from read(pose, nominal_parameters())")
     loop = np.stack(readings)
-    jitted = np.asarray(jax.vmap(eqx.filter_jit(lambda p, o: m.read(p, o)), in_axes=(0, None))(poses, own))
+    jitted = np.asarray(jax.vmap(program(lambda p, o: m.read(p, o)), in_axes=(0, None))(poses, own))
     eager = np.stack([np.asarray(jax.jit(lambda p, o: m.read(p, o))(p, own)) for p in poses[:2]])
     size = max(1.0, float(np.max(np.abs(loop))))
     execution = max(float(np.max(np.abs(jitted - loop))), float(np.max(np.abs(eager - loop[:2]))))

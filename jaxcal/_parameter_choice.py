@@ -42,6 +42,7 @@ from ._jacobian import predict_measurements
 from ._methods import RULES, check_method, check_rule, default_grid, make_solver
 from ._problem import CalibrationProblem
 from ._solvers import TruncatedSVD
+from ._programs import program
 
 #: The ``holdout`` rule validates on every ``HOLDOUT_EVERY``-th pose.
 HOLDOUT_EVERY = 4
@@ -119,7 +120,7 @@ class RuleCurves(eqx.Module):
         return getattr(self, rule)
 
 
-@eqx.filter_jit
+@program
 def rule_curves(pilot: IdentificationResult, method: str, grid, n_rows) -> RuleCurves:
     """Every SVD rule over ``grid`` for ``method`` (``"re"`` or ``"tsvd"``), on the problem
     linearised at the ``pilot`` identification (see the module docstring). ``n_rows``: the
@@ -214,7 +215,7 @@ def check_holdout(problem: CalibrationProblem):
     return train, validation
 
 
-@eqx.filter_jit
+@program
 def validation_errors(problem: CalibrationProblem, validation, identified: IdentificationResult):
     """(G,) weighted residual norm on the poses ``validation`` (boolean mask (N,)) of each
     identification of a batch; inf where it did not converge (its best iterate is no

@@ -42,6 +42,7 @@ from ._parameters import AbstractParameters, flatten_parameters, host_flat, para
 from ._prior import prior_precision
 from ._root import NewtonOptions
 from ._robust import RobustLoss, check_robust
+from ._programs import program
 
 
 class Linearisation(eqx.Module):
@@ -104,12 +105,12 @@ WARM_START_NEWTON = NewtonOptions(max_iterations=20).as_data()
 COLD_START_NEWTON = NewtonOptions().as_data()
 
 
-@eqx.filter_jit
+@program
 def _home_configurations(manipulator, n_poses: int):
     return jnp.broadcast_to(manipulator.home_configuration(), (n_poses, manipulator.n_configuration))
 
 
-@eqx.filter_jit
+@program
 def _weighted_rows(manipulator, measurement, data, params, columns, configurations, newton):
     """``(jacobian (m, len(columns)), residual (m,), converged, configurations (N, n_conf))``:
     the weighted rows of the data at ``params`` (unscaled, unmasked).
@@ -225,7 +226,7 @@ def _start_of(manipulator, measurement, data, identified, columns, start, refere
     return _start_from_rows(manipulator, identified, columns, start, reference, prior_precision, column_mask, *rows)
 
 
-@eqx.filter_jit
+@program
 def _start_from_rows(manipulator, identified, columns, start, reference, prior_precision, column_mask, jacobian,
                      residual, ok, configurations):
     jacobian = _identified_columns(jacobian, identified, columns, column_mask)
@@ -383,13 +384,13 @@ class CalibrationProblem(eqx.Module):
     # The crossing between the parameters pytree and the identified coordinates.
 
     # Each is one compiled program where it is called outside jit (inlined inside one).
-    @eqx.filter_jit
+    @program
     def parameters(self, x) -> AbstractParameters:
         """The parameters pytree at the coordinates ``x`` (n,)."""
         flat, unflatten = flatten_parameters(self.reference)
         return unflatten(flat.at[jnp.asarray(self.identified)].add(x / self.column_scale))
 
-    @eqx.filter_jit
+    @program
     def coordinates(self, params: AbstractParameters):
         """The coordinates ``x`` (n,) of a parameters pytree (its identified entries)."""
         flat, _ = flatten_parameters(params)
@@ -418,7 +419,7 @@ class CalibrationProblem(eqx.Module):
         jacobian, residual = _with_prior_rows(jacobian / self.column_scale, residual, x, self._prior_rows(), self.datum_rows)
         return Linearisation(jacobian * self.column_mask, residual, ok, solved)
 
-    @eqx.filter_jit
+    @program
     def _linearisation(self, x, rows) -> Linearisation:
         return self.linearisation_from_rows(x, rows)
 
@@ -469,13 +470,13 @@ class CalibrationProblem(eqx.Module):
         return _numerical_rank(self.initial.jacobian)
 
 
-@eqx.filter_jit
+@program
 def _n_rows(dof: int, row_weights, datum_rows):
     datum = 0 if datum_rows is None else datum_rows.shape[-2]
     return dof * jnp.sum(row_weights > 0, axis=-1) + datum
 
 
-@eqx.filter_jit
+@program
 def _numerical_rank(jacobian):
     s = jnp.linalg.svd(jacobian, compute_uv=False)
     return jnp.sum(s > RANK_RTOL * s[..., :1], axis=-1, dtype=jnp.int32)

@@ -9,7 +9,6 @@ its own forward kinematics of those inputs, and the instrument adds Gaussian noi
 measurement model's standard deviations (default 5 um and 2e-5 rad).
 """
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -22,6 +21,7 @@ from ._kinematics import inverse_kinematics, sample_tasks, within_stroke
 from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_units
+from ._programs import program
 
 #: Default standard deviation of length / position errors, m.
 LENGTH_ERROR = 1e-4
@@ -35,12 +35,12 @@ def keys_from_seed(seed: int, count: int = 2) -> tuple:
     return _split_seed(device_array(np.int64(seed)), int(count))
 
 
-@eqx.filter_jit
+@program
 def _split_seed(seed, count: int) -> tuple:
     return tuple(jax.random.split(jax.random.PRNGKey(seed), count))
 
 
-@eqx.filter_jit
+@program
 def perturb_parameters(
     params: AbstractParameters, key, length_error=LENGTH_ERROR, angle_error=ANGLE_ERROR
 ) -> AbstractParameters:
@@ -54,7 +54,7 @@ def perturb_parameters(
 CONTACT_DRAWS = 2
 
 
-@eqx.filter_jit
+@program
 def simulate_measurements(
     manipulator: AbstractManipulator,
     true_params: AbstractParameters,

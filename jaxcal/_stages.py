@@ -52,6 +52,7 @@ from ._manipulator import nominal_parameters_of
 from ._parameters import AbstractParameters, parameter_units
 from ._problem import DATUM_ANGLE_UNIT, DATUM_LENGTH_UNIT, CalibrationProblem
 from ._solvers import TruncatedSVD
+from ._programs import program
 
 #: A further parameter of the second stage is identified where its standard error at the first
 #: stage's result is at most this many datum units (0.1 mm, 1 mrad); see the module docstring.
@@ -141,14 +142,14 @@ def second_stage(problem: CalibrationProblem, **options) -> Staged:
     return Staged(refined_problem(problem, first.params, mask), first)
 
 
-@eqx.filter_jit
+@program
 def _refined_batch(problems, params, masks):
     """The batch's second-stage problems at ``params``, each with its own ``column_mask``
     (``masks``: (B, n)): one program for the posed first stage and the second stage."""
     return eqx.filter_vmap(refined_problem)(problems, params, masks)
 
 
-@eqx.filter_jit
+@program
 def _start_parameters(problems):
     return eqx.filter_vmap(lambda problem: problem.parameters(problem.start))(problems)
 

@@ -58,7 +58,6 @@ import math
 import operator
 from typing import NamedTuple
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -86,6 +85,7 @@ from ._parameters import (
 from ._measurement import Measurement
 from ._measurement_contract import MeasurementContractError, MeasurementReport, check_measurement, check_measurement_shapes
 from ._simulation import perturb_parameters
+from ._programs import program
 
 #: Tolerance (m, rad) of the forward-inverse round trip, as in :func:`jaxcal.check_workspace`.
 ROUND_TRIP_TOLERANCE = 1e-9
@@ -705,7 +705,7 @@ def _scale_rates(m, params, q, configurations, directions, actuator_rates):
     return jax.vmap(one)(q, configurations)
 
 
-_scale_rates_program = eqx.filter_jit(_scale_rates)
+_scale_rates_program = program(_scale_rates)
 
 
 def _check_units(m, params, q, configurations, c: _Checker):

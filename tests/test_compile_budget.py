@@ -27,7 +27,9 @@ class _Programs(logging.Handler):
 
     def emit(self, record):
         message = record.getMessage()
-        if message.startswith("Compiling "):
+        # ``jit(stored_NAME)`` is NAME lowered for the program store (jaxcal/_programs.py),
+        # which then compiles as ``jit(NAME)``: one program, not two.
+        if message.startswith("Compiling ") and not message.startswith("Compiling jit(stored_"):
             self.names.append(message.split(" ")[1])
 
 

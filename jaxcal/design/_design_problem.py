@@ -57,6 +57,7 @@ from .._manipulator import AbstractManipulator, nominal_parameters_of
 from .._measurement import AbstractMeasurement, Measurement
 from .._parameters import AbstractParameters, flatten_parameters
 from .._rotation import rotation_from_angles
+from .._programs import program
 
 #: Target grid points per task axis, per model name (the study's evaluation grids); other
 #: models get :data:`DEFAULT_POINTS_PER_AXIS`.
@@ -123,7 +124,7 @@ def _tool_frame_rows(manipulator, params, identified: tuple, ik, tool_point):
     return jax.vmap(one)(ik.actuators, jax.lax.stop_gradient(ik.configuration))
 
 
-@eqx.filter_jit
+@program
 def tool_frame_jacobian(manipulator, params, identified: tuple, targets, tool_point):
     """(M, 6, n) derivatives of the tool point position and tool axis at the targets (M, n_task)
     with respect to the identified flat parameters (SI units), at the geometry ``params``;
@@ -152,7 +153,7 @@ def plan_rows(manipulator, params, measurement, identified: tuple, tasks):
     return jac.weighted(measurement), ok, ik.actuators
 
 
-@eqx.filter_jit
+@program
 def weighted_plan_jacobian(manipulator, params, measurement, identified: tuple, tasks):
     """``(J_w (N * dof, n), ok (N,))``: the weighted identification Jacobian at the poses
     ``tasks`` (N, n_task), commanded by the inverse kinematics of ``params``, and whether each
@@ -168,7 +169,7 @@ def _tool_frame_of_pose(pose, tool_point):
     return jnp.concatenate([pose[:3] + rotation @ jnp.asarray(tool_point, dtype=pose.dtype), rotation[:, 2]])
 
 
-@eqx.filter_jit
+@program
 def design_rows(manipulator, params, measurement, identified: tuple, tasks, tool_point):
     """``(J_w, reached, actuators, platform poses, tool frame Jacobian)`` at the poses ``tasks``, from one
     identification Jacobian (the tool frame's derivatives share its forward kinematics and

@@ -39,6 +39,7 @@ import jax.numpy as jnp
 
 from .._errors import JaxcalInputError
 from ._design_problem import DesignProblem, plan_jacobian
+from .._programs import program
 
 
 def observability_o1(singular_values, n_rows):
@@ -123,7 +124,7 @@ def error_from_spectrum(singular_values, right_singular_vectors, target_jacobian
     return PredictedError(position, tilt, jnp.mean(position), jnp.max(position), jnp.mean(tilt), jnp.max(tilt))
 
 
-@eqx.filter_jit
+@program
 def predicted_error(problem: DesignProblem, tasks) -> PredictedError:
     """The predicted error after calibration with the plan ``tasks`` (N, n_task): the standard
     deviation the measurement noise leaves in the pose error at the targets of the output
@@ -180,7 +181,7 @@ def spectral_indices(problem: DesignProblem, singular_values, right_singular_vec
     )
 
 
-@eqx.filter_jit
+@program
 def plan_indices(problem: DesignProblem, tasks) -> PlanIndices:
     """Every index of the plan ``tasks`` (N, n_task) in one evaluation of its Jacobian (an SVD
     of it); vmap over plans with :func:`jax.vmap` (wrapped in ``eqx.filter_jit``: the problem
@@ -190,7 +191,7 @@ def plan_indices(problem: DesignProblem, tasks) -> PlanIndices:
     return spectral_indices(problem, s, vt, jacobian.shape[0])
 
 
-@eqx.filter_jit
+@program
 def indices_of_rows(problem: DesignProblem, blocks) -> PlanIndices:
     """Every index of K plans from their design Jacobian rows ``blocks`` (K, N, dof, n) (those
     of :func:`jaxcal.design.pose_rows`): the same numbers as :func:`plan_indices`, with fields

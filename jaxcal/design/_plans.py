@@ -52,6 +52,7 @@ from .._kinematics import inverse_kinematics, sample_tasks
 from ._design_problem import DesignProblem, check_plan_size, plan_rows, pose_rows, stroke_violation
 from ._indices import CRITERIA, PlanIndices, check_criterion, indices_of_rows, spectral_indices
 from ._selection import exchange_plan
+from .._programs import program
 
 #: Weight of the squared stroke violation (m^2) in the loss.
 STROKE_PENALTY = 1e6
@@ -74,7 +75,7 @@ def plan_feasibility(manipulator, params, tasks):
     return ik.converged & ik.within_stroke, stroke_violation(manipulator, ik.actuators)
 
 
-@eqx.filter_jit
+@program
 def random_plans(manipulator, key, starts: int, n_poses: int):
     """``starts`` plans of ``n_poses`` poses drawn uniformly over the output range (what
     ``jaxcal simulate`` does), (starts, n_poses, n_task)."""
@@ -161,7 +162,7 @@ class PlanOptimisation(eqx.Module):
         return xp.median(self.random_values)
 
 
-@eqx.filter_jit
+@program
 def _optimise(problem, criterion, start_fractions, steps, learning_rate, fixed):
     schedule = optax.cosine_decay_schedule(learning_rate, max(steps, 1), FINAL_LEARNING_RATE_FRACTION)
     optimiser = optax.adam(schedule)

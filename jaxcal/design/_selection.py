@@ -36,6 +36,7 @@ from .._errors import JaxcalInputError
 from .._kinematics import check_batch_shape, task_grid
 from ._design_problem import DesignProblem, check_plan_size, pose_rows
 from ._indices import CRITERIA, PlanIndices, check_criterion, indices_of_rows, spectral_indices
+from .._programs import program
 
 
 class PlanSelection(eqx.Module):
@@ -66,7 +67,7 @@ def _indices_of_information(problem, information, n_rows):
     return spectral_indices(problem, s, vectors[:, ::-1].T, n_rows)
 
 
-@eqx.filter_jit
+@program
 def _select(problem, criterion, blocks, n_poses, fixed, excluded, near, max_passes):
     # Candidates 0 .. fixed - 1 are the poses the plan must include: placed first, never
     # exchanged. ``excluded`` (C,) are never placed; ``near`` (C, C) marks the pairs closer than

@@ -17,9 +17,10 @@ from .._kinematics import check_batch_shape, forward_kinematics, task_coordinate
 from ._design_problem import DesignProblem, pose_rows
 from ._indices import PlanIndices, check_criterion, indices_of_rows
 from ._selection import PlanSelection, exchange_plan
+from .._programs import program
 
 
-@eqx.filter_jit
+@program
 def measured_tasks(manipulator, params, actuators):
     """``(tasks (N, n_task), converged (N,))``: the task coordinates (m, rad) the machine
     ``params`` reaches at the commands ``actuators`` (N, n_act), by forward kinematics."""

@@ -33,6 +33,7 @@ from .._kinematics import inverse_kinematics
 from ._design_problem import DesignProblem, stroke_violation, with_geometry
 from ._indices import predicted_error
 from .._manipulator import nominal_parameters_of
+from .._programs import program
 
 #: The design dimensions (fields of the model) the structure studies vary, per model name.
 DESIGN_DIMENSIONS = {
@@ -96,13 +97,13 @@ class StructureGradient(eqx.Module):
     step: float = eqx.field(static=True)
 
 
-@eqx.filter_jit
+@program
 def _loss_and_gradient(problem, tasks, names, values):
     loss = lambda v: structure_loss(problem, tasks, names, v)
     return loss(values), jax.jacfwd(loss)(values)
 
 
-@eqx.filter_jit
+@program
 def _losses(problem, tasks, names, batch):
     return jax.vmap(lambda v: structure_loss(problem, tasks, names, v))(batch)
 
@@ -138,7 +139,7 @@ class DesignMap(eqx.Module):
     reached: jax.Array
 
 
-@eqx.filter_jit
+@program
 def _map(problem, tasks, names, batch):
     def one(v):
         condition, _, reached = workspace_margins(problem, names, v)
@@ -184,7 +185,7 @@ class StructureOptimisation(eqx.Module):
     history: jax.Array
 
 
-@eqx.filter_jit
+@program
 def _optimise_structure(problem, tasks, names, nominal, bound, steps, learning_rate):
     def objective(log_values):
         values = jnp.exp(log_values)

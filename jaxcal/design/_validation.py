@@ -45,6 +45,7 @@ from .._stages import second_stage_batch
 from .._simulation import ANGLE_ERROR, LENGTH_ERROR, perturb_parameters
 from .._solvers import LeastSquares, TruncatedSVD, stack_solvers
 from ._design_problem import DesignProblem
+from .._programs import program
 
 
 def measurements_at(manipulator, true_params, measurement: Measurement, key, actuators, noise: bool = True):
@@ -95,7 +96,7 @@ class PlanMonteCarlo(eqx.Module):
     simulation_ok: np.ndarray
 
 
-@eqx.filter_jit
+@program
 def _simulate(manipulator, measurement, errors, keys, actuators, weights):
     def one(key, q, w):
         error_key, noise_key = jax.random.split(key)
@@ -106,7 +107,7 @@ def _simulate(manipulator, measurement, errors, keys, actuators, weights):
     return jax.vmap(one)(keys, actuators, weights)
 
 
-@eqx.filter_jit
+@program
 def _gcv_ranks(problems, pilot, grid):
     return jax.vmap(lambda p, n: grid[rule_curves(p, "tsvd", grid, n).gcv])(pilot, problems.n_rows)
 

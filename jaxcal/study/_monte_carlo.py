@@ -31,6 +31,7 @@ from .._parameter_choice import rule_curves
 from .._solvers import LeastSquares, TruncatedSVD, stack_solvers
 from .._stages import second_stage_batch
 from ._cases import realisation, study_measurement
+from .._programs import program
 
 
 def _pad(keys):
@@ -67,7 +68,7 @@ def _on_devices(stage, shared: tuple, batched: tuple):
     return eqx.combine(joined, static[0])
 
 
-@eqx.filter_jit
+@program
 def _simulate(manipulator, measurement, settings, keys):
     return jax.vmap(lambda key: realisation(manipulator, measurement, settings, key))(keys)
 
@@ -77,7 +78,7 @@ def _problems_stage(manipulator, measurement, identified, second, iterations, da
     return second_stage_batch(problems, max_iterations=iterations).problem
 
 
-@eqx.filter_jit
+@program
 def _gcv_values(grids, problems, pilots):
     def one(problem, pilot):
         return {m: grid[rule_curves(pilot, m, grid, problem.n_rows).gcv] for m, grid in grids.items()}
