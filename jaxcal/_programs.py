@@ -190,7 +190,10 @@ class _Loaded:
     def __call__(self, arrays):
         # Every argument committed to the device: ``jax.jit`` compiles again for an argument
         # that is committed where the first call's was not (the tracker's second stage).
-        device = jax.local_devices()[0]
+        # Onto the device of those that are (a Monte Carlo block on the second of four host
+        # devices), or the default one.
+        devices = {d for a in arrays if getattr(a, "committed", False) for d in a.sharding.device_set}
+        device = next(iter(devices)) if len(devices) == 1 else jax.local_devices()[0]
         arrays = [a if getattr(a, "committed", False) else jax.device_put(a, device) for a in arrays]
         return _fill(self.skeleton, self.call(*arrays))
 
