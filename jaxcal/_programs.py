@@ -74,6 +74,17 @@ except ImportError:
 #: XLA options every jaxcal program is compiled with (see the module docstring for why).
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 
+
+@functools.lru_cache(maxsize=None)
+def compiler_options() -> dict:
+    """:data:`COMPILER_OPTIONS` where this jaxlib accepts them (tried once, on a one-line
+    program), else none: a jaxlib that drops the option costs compile time, not every program."""
+    try:
+        jax.jit(lambda x: x + 1, compiler_options=COMPILER_OPTIONS).lower(np.float64(0.0)).compile()
+    except Exception:
+        return {}
+    return dict(COMPILER_OPTIONS)
+
 #: Modules whose objects may appear in a stored program's static arguments: their code is
 #: jaxcal's own (part of the key through its source) or fixed by the versions in the key.
 _KEYABLE_MODULES = ("jaxcal", "builtins", "numpy", "jax", "jaxlib", "equinox", "collections", "copyreg",
@@ -116,7 +127,7 @@ def _environment_digest() -> bytes:
     import jaxlib
 
     digest.update(repr((jax.__version__, jaxlib.__version__, sys.version_info[:2],
-                        sorted(COMPILER_OPTIONS.items()))).encode())
+                        sorted(compiler_options().items()))).encode())
     return digest.digest()
 
 
@@ -184,7 +195,7 @@ class _Loaded:
         # The program's own name in JAX's logs (the compile budgets count them by name);
         # through ``jax.jit``, so that ``jax.clear_caches()`` frees its executable.
         call.__name__ = call.__qualname__ = name
-        self.call = jax.jit(call, compiler_options=COMPILER_OPTIONS)
+        self.call = jax.jit(call, compiler_options=compiler_options())
         self.skeleton = skeleton
 
     def __call__(self, arrays):
@@ -205,7 +216,7 @@ class Program:
     def __init__(self, fn):
         functools.update_wrapper(self, fn)
         self._fn = fn
-        self._jit = eqx.filter_jit(fn, compiler_options=COMPILER_OPTIONS)
+        self._with_options = None  # built at the first call, when the options are known
         self._nested = eqx.filter_jit(fn)  # inside a trace other than vmap's
         self._name = f"{fn.__module__}.{fn.__qualname__}"
         # A lambda or a local function has no name of its own to key a stored program on.
@@ -216,6 +227,12 @@ class Program:
         if instance is None:
             return self
         return functools.partial(self, instance)
+
+    @property
+    def _jit(self):
+        if self._with_options is None:
+            self._with_options = eqx.filter_jit(self._fn, compiler_options=compiler_options())
+        return self._with_options
 
     def lower(self, *args, **kwargs):
         return self._jit.lower(*args, **kwargs)
@@ -305,4 +322,4 @@ def program(fn):
     return Program(fn)
 
 
-__all__ = ["COMPILER_OPTIONS", "Program", "enable_program_store", "program", "program_store_directory"]
+__all__ = ["COMPILER_OPTIONS", "Program", "compiler_options", "enable_program_store", "program", "program_store_directory"]

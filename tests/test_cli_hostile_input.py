@@ -111,9 +111,12 @@ def test_a_real_sigint_during_the_computation(files, tmp_path):
     # SIGINT as a terminal's process gets it (a test runner started in the background ignores it).
     script = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
               "from jaxcal.cli import main; print('ready', flush=True); sys.exit(main(sys.argv[1:]))")
+    # Without the caches, so that the signal comes during the computation: from warm caches
+    # (compiled programs and traced ones) the whole calibration takes under a second.
     process = subprocess.Popen(
         [sys.executable, "-c", script, "calibrate", str(files["meas"]), "--model", "3prs", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+        env=dict(os.environ, JAXCAL_CACHE_DIR="off"),
     )
     assert process.stdout.readline() == "ready\n"
     time.sleep(1.0)  # into the computation (compiling takes several seconds)

@@ -129,3 +129,9 @@ def test_a_warm_calibration_loads_its_programs_and_gives_the_same_result(tmp_pat
     assert [line for line in logs[0] if "tracing stored__weighted_rows " in line], logs[0]
     assert not [line for line in logs[1] if "tracing stored_" in line], logs[1]
     assert os.listdir(tmp_path / "cache" / "jaxcal-programs")
+
+
+def test_this_jaxlib_takes_the_compiler_options():
+    # If a jaxlib drops the option, jaxcal goes on without it (compiler_options() is empty):
+    # this test says so, so that the choice is made again rather than lost silently.
+    assert _programs.compiler_options() == _programs.COMPILER_OPTIONS
