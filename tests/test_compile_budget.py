@@ -48,9 +48,10 @@ def programs_built():
 
 
 #: Programs of one ``jaxcal calibrate`` of a 6-DOF file by TSVD and GCV, from a cleared cache
-#: (measured: 10 on the 3-PRS and the hexapod, 12 on the tracker with its two stages). One of
-#: them is the Jacobian, the only large one; the others are small (the start's scaling, the
-#: identification's start, update and end, the rank, the rule's curves).
+#: (measured: 10 on the 3-PRS and the hexapod, 12 on the tracker with its two stages, and in a
+#: fresh process one more, the compiler options' one-line check). One of them is the Jacobian,
+#: the only large one; the others are small (the start's scaling, the identification's start,
+#: update and end, the rank, the rule's curves).
 CALIBRATE_BUDGET = {"3prs": 11, "hexapod": 11, "ru-pus-prs": 13}
 
 #: The one program that holds the identification Jacobian (forward kinematics, its implicit
