@@ -5,8 +5,9 @@
 - **The compiler options of every jaxcal program** (:data:`COMPILER_OPTIONS`): XLA's CPU
   backend with its loop emitters (``xla_cpu_use_fusion_emitters=False``). On this project's
   programs they compile in 25-35 % less CPU time (``jaxcal calibrate`` of the tracker, empty
-  caches: 15.4 -> 10.5 CPU-s; ``jaxcal reproduce``: 336 -> 240) and run as fast (a warm
-  ``jaxcal reproduce``: 92.8 against 93.9 CPU-s, the same tables; of the tracker's 64 ridge
+  caches: 15.4 -> 10.5 CPU-s; ``jaxcal reproduce``: 336 -> 275) and run nearly as fast (a warm
+  ``jaxcal reproduce``: 92.8 against 93.9-97.6 CPU-s, the same tables; the tracker's Jacobian
+  program alone, 48 poses: 1.08 -> 1.24 ms; of the tracker's 64 ridge
   parameters at 5-DOF, one at the edge of convergence ended at its iteration limit). It is an option of XLA's CPU backend, measured on
   the CPU only. Its price: a deep chain in which every value is used twice
   (``x = f(x) * g(x[::-1])`` nested 16 times: 1.4 s against 0.06 s) compiles exponentially
