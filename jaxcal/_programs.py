@@ -38,7 +38,6 @@ import os
 import pickle
 import sys
 import tempfile
-import threading
 
 import equinox as eqx
 import jax
@@ -91,7 +90,6 @@ def compiler_options() -> dict:
 _KEYABLE_MODULES = ("jaxcal", "builtins", "numpy", "jax", "jaxlib", "equinox", "collections", "copyreg",
                     "_codecs", "functools")
 
-_lock = threading.Lock()
 _store = {"directory": None}
 
 
@@ -304,17 +302,16 @@ class Program:
             content = pickle.dumps((serialized, holder["skeleton"]), protocol=4)
         except Exception:
             return False  # a custom call jax.export cannot serialise, an unpicklable output
-        with _lock:
-            descriptor, temporary = tempfile.mkstemp(dir=directory, prefix=".program-")
+        descriptor, temporary = tempfile.mkstemp(dir=directory, prefix=".program-")
+        try:
+            with os.fdopen(descriptor, "wb") as file:
+                file.write(content)
+            os.replace(temporary, path)
+        except OSError:
             try:
-                with os.fdopen(descriptor, "wb") as file:
-                    file.write(content)
-                os.replace(temporary, path)
+                os.unlink(temporary)
             except OSError:
-                try:
-                    os.unlink(temporary)
-                except OSError:
-                    pass
+                pass
         return _Loaded(exported, holder["skeleton"], self._fn.__name__)
 
 
