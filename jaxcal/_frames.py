@@ -69,6 +69,7 @@ from ._parameters import AbstractParameters, flatten_parameters, parameter_names
 from ._problem import datum_metric, gauge_basis
 from ._rotation import angles_from_rotation, rigid_alignment, rotation_from_angles
 from ._small_linalg import small_matmul
+from ._seeds import key_from_seed
 
 _XYZ = ("x", "y", "z")
 
@@ -217,7 +218,7 @@ def _framed_rows(frames: MeasurementFrames, geometry: AbstractParameters, dof: i
     """The weighted ``dof``-DOF rows (rows, n_params) of ``frames`` at ``geometry`` (frames at
     their nominal values), at ``n_poses`` random poses the nominal model commands; NumPy."""
     own = frames.manipulator
-    tasks = sample_tasks(own, jax.random.PRNGKey(seed), n_poses)
+    tasks = sample_tasks(own, key_from_seed(seed), n_poses)
     actuators = inverse_kinematics(own, nominal_parameters_of(own), tasks).actuators
     at = eqx.tree_at(lambda p: p.geometry, nominal_parameters_of(frames), geometry)
     measurement = Measurement(dof=dof, tool_point=frames.measurement_point)

@@ -38,6 +38,7 @@ from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._measurement import AbstractMeasurement, Measurement
 from ._parameters import parameter_indices, parameter_names
 from ._programs import program
+from ._seeds import key_from_seed
 
 #: Default relative tolerance on singular values for the numerical rank.
 RANK_RTOL = 1e-8
@@ -239,7 +240,7 @@ def model_identifiability(
         raise JaxcalInputError(f"the number of poses must be a positive integer, got {n_poses!r}")
     if params is None:
         params = nominal_parameters_of(manipulator)
-    tasks = sample_tasks(manipulator, jax.random.PRNGKey(seed), int(n_poses))
+    tasks = sample_tasks(manipulator, key_from_seed(seed), int(n_poses))
     commanded = manipulator.commanded
     ik = inverse_kinematics(commanded, params if commanded is manipulator else nominal_parameters_of(commanded), tasks)
     if not bool((ik.converged & ik.within_stroke).all()):
@@ -271,7 +272,7 @@ def _base_set_program(manipulator, n_poses: int, seed: int, generic: bool):
     params = nominal_parameters_of(manipulator)
     if generic:
         params = perturb_parameters(params, jax.random.PRNGKey(GENERIC_SEED))
-    tasks = sample_tasks(manipulator, jax.random.PRNGKey(seed), n_poses)
+    tasks = sample_tasks(manipulator, key_from_seed(seed), n_poses)
     commanded = manipulator.commanded
     q = inverse_kinematics(commanded, nominal_parameters_of(commanded), tasks).actuators
     return params, q

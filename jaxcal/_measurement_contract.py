@@ -40,6 +40,7 @@ from ._measurement import AbstractMeasurement
 from ._model_errors import own_errors_named
 from ._parameters import AbstractParameters, flatten_parameters, parameter_names, parameter_units
 from ._programs import program
+from ._seeds import key_from_seed
 
 #: Tolerance of jit against eager and of vmap against a loop, relative to the readings' size.
 EXECUTION_TOLERANCE = 1e-12
@@ -126,7 +127,7 @@ def _check_shapes(measurement, label) -> None:
 def _check(measurement, manipulator, label, n_poses, seed, rtol):
     dof = _check_constants(measurement, label)
     own = _check_parameters(measurement, label)
-    poses = _random_poses(manipulator, jax.random.PRNGKey(seed), n_poses)
+    poses = _random_poses(manipulator, key_from_seed(seed), n_poses)
     execution = _check_reading(measurement, own, poses, dof, label)
     pose_error = _relative_error(*_jacobian_and_differences(lambda p: measurement.read(p, own), poses[0]))
     if pose_error > rtol:

@@ -22,6 +22,7 @@ from ._manipulator import AbstractManipulator, nominal_parameters_of
 from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_units
 from ._programs import program
+from ._seeds import key_from_seed
 
 #: Default standard deviation of length / position errors, m.
 LENGTH_ERROR = 1e-4
@@ -30,14 +31,15 @@ ANGLE_ERROR = 1e-3
 
 
 def keys_from_seed(seed: int, count: int = 2) -> tuple:
-    """``count`` independent ``jax.random`` keys, ``jax.random.split(jax.random.PRNGKey(seed))``,
-    in one compiled program whatever the seed (run op by op, four programs)."""
-    return _split_seed(device_array(np.int64(seed)), int(count))
+    """``count`` independent ``jax.random`` keys, ``jax.random.split(key)`` of the seed's key
+    (any non-negative integer: :func:`jaxcal._seeds.key_from_seed`), in one compiled program
+    whatever the seed (run op by op, four programs)."""
+    return _split_key(key_from_seed(seed), int(count))
 
 
 @program
-def _split_seed(seed, count: int) -> tuple:
-    return tuple(jax.random.split(jax.random.PRNGKey(seed), count))
+def _split_key(key, count: int) -> tuple:
+    return tuple(jax.random.split(key, count))
 
 
 @program

@@ -86,6 +86,7 @@ from ._measurement import Measurement
 from ._measurement_contract import MeasurementContractError, MeasurementReport, check_measurement, check_measurement_shapes
 from ._simulation import perturb_parameters
 from ._programs import program
+from ._seeds import key_from_seed
 
 #: Tolerance (m, rad) of the forward-inverse round trip, as in :func:`jaxcal.check_workspace`.
 ROUND_TRIP_TOLERANCE = 1e-9
@@ -525,7 +526,7 @@ def _check_manipulator(manipulator, n_poses, seed, rtol, points_per_axis, fd_pos
     n_task = len(manipulator.task_components)
     if points_per_axis is None:
         points_per_axis = max(3, math.floor(1000 ** (1.0 / n_task) + 1e-9))
-    pose_key, error_key = jax.random.split(jax.random.PRNGKey(seed))
+    pose_key, error_key = jax.random.split(key_from_seed(seed))
     grid = task_grid(manipulator, points_per_axis)
 
     report = check_workspace(manipulator, params, points_per_axis)

@@ -20,12 +20,13 @@ from .._parameters import AbstractParameters, parameter_names
 from .._problem import CalibrationProblem
 from .._simulation import perturb_parameters, simulate_measurements
 from ._comparison import MethodComparison, compare_methods
+from .._seeds import key_from_seed
 
 
 def case_key(seed: int, model: str):
     """The PRNG key of a model's first realisation: one real machine per model and
     realisation, measured under 6 and 5 DOF."""
-    return jax.random.fold_in(jax.random.PRNGKey(seed), zlib.crc32(model.encode()))
+    return jax.random.fold_in(key_from_seed(seed), zlib.crc32(model.encode()))
 
 
 def trial_keys(seed: int, model: str, trials: int):
