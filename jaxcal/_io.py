@@ -53,7 +53,7 @@ from ._data import CalibrationData
 from ._errors import JaxcalInputError
 from ._manipulator import POSE_COMPONENT_NAMES, POSE_COMPONENT_UNITS, nominal_parameters_of, tool_point_of
 from ._measurement import Measurement
-from ._parameters import parameters_as_dict, parameters_from_dict, parameter_names, parameter_units
+from ._parameters import flatten_parameters, parameters_as_dict, parameters_from_dict, parameter_names, parameter_units
 from ._stages import held_names
 from .measurements import measurement_text, parse_measurement
 
@@ -706,10 +706,26 @@ def parameters_payload(manipulator, params, **extra) -> dict:
     }
 
 
+def _unique_keys(pairs):
+    """``json.loads``'s object hook: an object whose key appears twice is refused (JSON allows
+    it and Python keeps the last, silently)."""
+    keys = [key for key, _ in pairs]
+    for key in keys:
+        if keys.count(key) > 1:
+            raise _DuplicateKey(key)
+    return dict(pairs)
+
+
+class _DuplicateKey(ValueError):
+    pass
+
+
 def _load_json(path: str):
     text = _read_text(path)
     try:
-        return json.loads(text)
+        return json.loads(text, object_pairs_hook=_unique_keys)
+    except _DuplicateKey as error:
+        raise JaxcalInputError(f"{path}: the key {error.args[0]!r} appears twice in one object") from None
     except json.JSONDecodeError as error:
         raise JaxcalInputError(f"{path} is not valid JSON: {error}") from None
     except (ValueError, RecursionError) as error:  # an integer of over 4300 digits, deep nesting
@@ -828,10 +844,23 @@ def read_prior(path: str, manipulator) -> np.ndarray:
             # An unknown name is refused by prior_standard_deviations, naming what the model has.
             converted[key] = _prior_value(path, where, value, covered) if covered else value
         sections[section] = converted
+    if not any(sections.values()):
+        raise JaxcalInputError(f"{path}: the prior gives no std ('default', 'kinds' and 'parameters' are all empty)")
     try:
-        return prior_standard_deviations(nominal, sections["parameters"], sections["kinds"], sections["default"])
+        std = prior_standard_deviations(nominal, sections["parameters"], sections["kinds"], sections["default"])
     except JaxcalInputError as error:
         raise JaxcalInputError(f"{path}: {error} (model {manipulator.name})") from None
+    # A std below what float64 resolves of the parameter would hold it fixed to rounding.
+    flat = np.asarray(flatten_parameters(nominal)[0])
+    resolution = np.finfo(np.float64).eps * np.maximum(np.abs(flat), 1.0)
+    too_small = np.flatnonzero(np.isfinite(std) & (std < resolution))
+    if too_small.size:
+        i = int(too_small[0])
+        raise JaxcalInputError(
+            f"{path}: the prior std of {names[i]} is {std[i]:.3g} {units[i]}, below the float64 resolution of the "
+            f"parameter ({resolution[i]:.3g} {units[i]}): give at least that"
+        )
+    return std
 
 
 def commands_csv(manipulator, targets, inverse, in_output_range, sources: dict, tool=None) -> str:
@@ -1118,8 +1147,11 @@ def write_plan(path: str, manipulator, tasks, actuators, metadata: dict = None, 
     write_atomic(path, plan_csv(manipulator, tasks, actuators, metadata), force)
 
 
-def read_plan(path: str, manipulator):
-    """``(tasks (N, n_task) in SI units, metadata dict)`` of a plan file for ``manipulator``.
+def read_plan(path: str, manipulator, with_commands: bool = False):
+    """``(tasks (N, n_task) in SI units, metadata dict)`` of a plan file for ``manipulator``;
+    with ``with_commands``, a third item: the file's command columns (N, n_actuators) in SI
+    units where it has all of them, else None (the poses are the task coordinates; the commands
+    are what the nominal inverse kinematics gave when the plan was written).
 
     Refused with a :class:`jaxcal.JaxcalInputError` naming the row or column: another model's
     file or columns, missing or unknown columns, values that are not numbers, and task
@@ -1157,4 +1189,11 @@ def read_plan(path: str, manipulator):
             + ")"
             + (f"; {outside.size} rows in all" if outside.size > 1 else "")
         )
-    return plan, table.metadata
+    if not with_commands:
+        return plan, table.metadata
+    given = [n for n in actuators if n in names]
+    if given and len(given) != len(actuators):
+        raise JaxcalInputError(f"{path}: a plan gives all of the command columns {actuators} or none, not {given} "
+                               f"(line {table.header_line})")
+    commands = values[:, [names.index(n) for n in actuators]] if given else None
+    return plan, table.metadata, commands

@@ -6,6 +6,7 @@
 failure is a :class:`jaxcal.JaxcalInputError` with one line naming what is wrong.
 """
 
+import contextlib
 import hashlib
 import importlib
 import importlib.util
@@ -89,10 +90,14 @@ def _load_file(path: str, what: str):
     sys.modules[module_name] = module
     sys.path.insert(0, folder)
     try:
-        spec.loader.exec_module(module)
-    except Exception as error:
+        # What the file prints goes to stderr: stdout is jaxcal's own output (``--json``).
+        with contextlib.redirect_stdout(sys.stderr):
+            spec.loader.exec_module(module)
+    except (Exception, SystemExit) as error:  # a file that exits at import has not defined its class
         del sys.modules[module_name]
-        raise JaxcalInputError(f"{what} file {path!r} failed to run: {one_line(error)}") from error
+        reason = (f"it exits while it is imported (SystemExit({error.code!r}))" if isinstance(error, SystemExit)
+                  else one_line(error))
+        raise JaxcalInputError(f"{what} file {path!r} failed to run: {reason}") from error
     finally:
         if folder in sys.path:
             sys.path.remove(folder)
@@ -101,6 +106,7 @@ def _load_file(path: str, what: str):
 
 def _import_module(module_name: str, what: str):
     try:
-        return importlib.import_module(module_name)
-    except Exception as error:
+        with contextlib.redirect_stdout(sys.stderr):
+            return importlib.import_module(module_name)
+    except (Exception, SystemExit) as error:
         raise JaxcalInputError(f"{what} module {module_name!r} cannot be imported: {one_line(error)}") from error

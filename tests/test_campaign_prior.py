@@ -89,10 +89,18 @@ def test_read_prior_units_and_refusals(tmp_path):
         "positive finite": {"default": {"m": -1e-4}},
         "unknown key": {"tolerances": {}},
         "unknown unit": {"default": {"kg": 1.0}},
+        "gives no std": {},
+        "the prior std of link_length\\[0\\] is 1e-300 m, below the float64 resolution": {
+            "parameters": {"link_length[0]": 1e-300}},
     }
     for message, payload in refusals.items():
         with pytest.raises(jaxcal.JaxcalInputError, match=message):
             jaxcal.read_prior(_prior_file(tmp_path, payload), robot)
+    # JSON allows a key twice (Python keeps the last one): a prior file may not.
+    twice = tmp_path / "twice.json"
+    twice.write_text('{"default": {"m": 1e-4, "m": 1e-5}}')
+    with pytest.raises(jaxcal.JaxcalInputError, match="the key 'm' appears twice in one object"):
+        jaxcal.read_prior(str(twice), robot)
 
 
 def test_cli_refuses_a_prior_for_a_parameter_the_model_lacks(tmp_path, capsys):

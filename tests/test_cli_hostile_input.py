@@ -4,6 +4,7 @@ message, no traceback, nothing written and nothing changed, checks before comput
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -89,6 +90,43 @@ def test_ctrl_c_exits_130_with_one_line_and_no_output(capsys, monkeypatch, files
     code, stdout, err = run(capsys, "calibrate", files["meas"], "--model", "3prs", "--out", out)
     assert (code, stdout, err) == (130, "", "jaxcal calibrate: interrupted; nothing was written\n")
     assert _tree(tmp_path) == []
+
+
+def test_ctrl_c_while_jaxcal_imports_is_one_line_and_130(capsys, monkeypatch):
+    # The command's first seconds import JAX, before jaxcal.cli can handle anything: the
+    # installed command's entry point lies outside the package, around that import.
+    import builtins
+    import importlib.metadata
+
+    import jaxcal_command
+
+    (entry,) = importlib.metadata.entry_points(group="console_scripts", name="jaxcal")
+    assert entry.value == "jaxcal_command:main"
+    real_import = builtins.__import__
+
+    def interrupted(name, *args, **kwargs):
+        if name == "jaxcal.cli":
+            raise KeyboardInterrupt
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", interrupted)
+    assert jaxcal_command.main(["models"]) == jaxcal.cli.EXIT_INTERRUPTED == 130
+    out, err = capsys.readouterr()
+    assert out == "" and err == "jaxcal: interrupted; nothing was written\n"
+
+
+def test_a_real_sigint_while_jax_imports():
+    # 0.3 s into the process: JAX takes over a second to import. A KeyboardInterrupt there
+    # could be swallowed by JAX's garbage-collection callback, and the command would succeed.
+    # The installed command's two lines, with SIGINT as a terminal's process gets it (a test
+    # runner started in the background ignores it).
+    script = ("import signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+              "from jaxcal_command import main; sys.exit(main(['models']))")
+    process = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(0.3)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=60)
+    assert (process.returncode, out, err) == (130, "", "jaxcal: interrupted; nothing was written\n")
 
 
 def test_ctrl_c_while_a_file_is_written_leaves_no_partial_file(capsys, monkeypatch, files, tmp_path):
@@ -227,6 +265,69 @@ def test_every_output_path_is_checked_before_computing(capsys, monkeypatch, no_c
     assert out == ""
     assert {p: (tmp_path / p).read_bytes() for p in _tree(tmp_path) if (tmp_path / p).is_file()} == before
     assert _tree(tmp_path) == ["adir", "adir/old.csv", "afile", "readonly"]
+
+
+def _inputs_as_outputs(files, tmp_path):
+    """(argv, the input file it names as output) for every command with an input and an output."""
+    plan = tmp_path / "plan.csv"
+    plan.write_text("z[m],alpha[rad],beta[rad]\n-0.23,0,0\n")
+    model = tmp_path / "my_model.py"
+    model.write_text("raise SystemExit('imported: the refusal must come first')\n")
+    link = tmp_path / "link.csv"
+    link.symlink_to(files["meas"])
+    meas, truth, targets = files["meas"], files["truth"], files["targets"]
+    return [
+        (["calibrate", meas, "--model", "3prs", "--out", meas], meas),
+        (["calibrate", meas, "--model", "3prs", "--out", link], meas),  # the same file through a link
+        (["compensate", "--model", "3prs", "--params", truth, "--targets", targets, "--out", targets], targets),
+        (["compensate", "--model", "3prs", "--params", truth, "--targets", targets, "--out", truth], truth),
+        (["export", "--model", "3prs", "--params", truth, "--grid", "3", "--out", truth], truth),
+        (["simulate", "--model", "3prs", "--plan", plan, "--out", plan, "--truth", tmp_path / "t.json"], plan),
+        (["calibrate", meas, "--model", f"{model}:Robot", "--out", model], model),
+        (["design", "next", meas, "--model", "3prs", "--poses", "2", "--out", meas], meas),
+    ]
+
+
+def test_no_command_writes_over_one_of_its_inputs(capsys, monkeypatch, no_computation, files, tmp_path):
+    for argv, given in _inputs_as_outputs(files, tmp_path):
+        before = {p: p.read_bytes() for p in (files["meas"], files["truth"], files["targets"], given)}
+        code, out, err = run(capsys, *argv, "--force")
+        _clean_failure(code, out, err, 2, "it is the input given as")
+        assert os.fspath(given) in err, err
+        assert {p: p.read_bytes() for p in before} == before, argv
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--position-std", "-1e-6", "--position-std must be a positive number (m), got -1e-06"),
+    ("--position-std", "0", "--position-std must be a positive number (m), got 0.0"),
+    ("--orientation-std", "-2.5E-5", "--orientation-std must be a positive number (rad), got -2.5e-05"),
+    ("--length-error", "-1e-4", "--length-error must be >= 0 (m), got -0.0001"),
+])
+def test_noise_and_error_sizes_are_read_as_numbers_and_refused_by_option(capsys, no_computation, tmp_path, option,
+                                                                          value, message):
+    # A negative number in scientific notation is a number, not an option (argparse alone
+    # says "expected one argument").
+    code, out, err = run(capsys, "simulate", "--model", "3prs", option, value, "--out", tmp_path / "m.csv",
+                         "--truth", tmp_path / "t.json")
+    _clean_failure(code, out, err, 2, message)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_calibrate_refuses_a_zero_noise_std_by_its_option(capsys, no_computation, files, tmp_path):
+    code, out, err = run(capsys, "calibrate", files["meas"], "--model", "3prs", "--position-std", "0",
+                         "--out", tmp_path / "r.json")
+    _clean_failure(code, out, err, 2, "--position-std must be a positive number (m), got 0.0")
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--method", "tsvd", "--param", "25", "--rule", "lcurve"], "--rule chooses --param auto; with --param 25"),
+    (["--robust-scale", "stated"], "--robust-scale sets the scale of a robust loss: give --robust too"),
+    (["--method", "ls", "--param", "3"], "--param does not apply to --method ls"),
+])
+def test_an_option_that_would_mean_nothing_is_refused(capsys, no_computation, files, tmp_path, options, message):
+    code, out, err = run(capsys, "calibrate", files["meas"], "--model", "3prs", *options, "--out", tmp_path / "r.json")
+    _clean_failure(code, out, err, 2, message)
+    assert list(tmp_path.iterdir()) == []
 
 
 def _fake_study(written):

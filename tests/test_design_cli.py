@@ -192,3 +192,26 @@ def test_design_size_reports_the_poses_that_reach_a_target(tmp_path, capsys):
                                                                            "--max-poses")):
         code, _, err = run_cli(capsys, "design", "size", "--model", "3prs", "--dof", "5", *extra)
         assert code == 2 and message in err, err
+
+
+def test_a_plan_whose_commands_disagree_with_its_poses_is_refused(plan, tmp_path, capsys):
+    path, _ = plan
+    lines = path.read_text().splitlines()
+    row = [i for i, line in enumerate(lines) if not line.startswith("#")][2]  # the second pose
+    values = lines[row].split(",")
+    values[3] = repr(float(values[3]) + 1e-4)  # q0 moved by 0.1 mm: no longer that pose's command
+    lines[row] = ",".join(values)
+    edited = tmp_path / "edited.csv"
+    edited.write_text("\n".join(lines) + "\n")
+    code, out, err = run_cli(capsys, "simulate", "--model", "3prs", "--plan", edited, "--out", tmp_path / "m.csv",
+                             "--truth", tmp_path / "t.json")
+    assert code == 2, err
+    assert "the commands of row 2 differ by 0.0001 (m or rad) from the nominal inverse kinematics" in err
+    assert not (tmp_path / "m.csv").exists()
+    # Without the command columns the same poses are accepted.
+    table = [line.split(",") for line in lines if not line.startswith("#")]
+    bare = tmp_path / "bare.csv"
+    bare.write_text("\n".join(",".join(r[:3]) for r in table) + "\n")
+    code, _, err = run_cli(capsys, "simulate", "--model", "3prs", "--plan", bare, "--out", tmp_path / "m.csv",
+                           "--truth", tmp_path / "t.json")
+    assert code == 0, err

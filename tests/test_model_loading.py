@@ -180,3 +180,23 @@ def test_an_error_in_a_models_own_code_is_named_as_the_models(tmp_path, capsys, 
     assert code == 2, err
     assert err.startswith(f"jaxcal fk: error: model '{path}:{cls}': {message}")
     assert "Traceback" not in err and "bug in jaxcal" not in err and err.count("\n") == 1
+
+
+def test_a_model_file_that_exits_at_import_is_refused(tmp_path, capsys):
+    path = tmp_path / "exits.py"
+    path.write_text("import sys\nsys.exit(0)\n")
+    code = main(["params", "--model", f"{path}:Robot"])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    assert f"model file {str(path)!r} failed to run: it exits while it is imported (SystemExit(0))" in err, err
+    assert err.count("\n") == 1
+
+
+def test_what_a_model_file_prints_at_import_leaves_json_output_intact(tmp_path, capsys):
+    path = tmp_path / "chatty.py"
+    path.write_text("import jaxcal\nprint('loading my robot')\n\nclass Chatty(jaxcal.ThreePRS):\n    pass\n")
+    code = main(["params", "--model", f"{path}:Chatty", "--json"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "link_length" in json.dumps(json.loads(out))  # stdout is jaxcal's JSON alone
+    assert "loading my robot" in err

@@ -25,6 +25,7 @@ so in its own diagnostics.
 
 import argparse
 import os
+import re
 import signal
 import sys
 import traceback
@@ -33,12 +34,21 @@ import warnings
 from .._errors import JaxcalError, JaxcalInputError
 from .._model_errors import describe_model_error, loaded_model_files
 from . import _calibration_commands, _design_commands, _model_commands, _study_commands
-from ._common import MEASUREMENT_HELP, ComputationFailed
+from ._common import MEASUREMENT_HELP, ComputationFailed, seed_option
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 70, 130, 141
 
 _EPILOG = "Units: lengths in m, angles in rad; orientation angles (alpha, beta, gamma) are the " \
     "intrinsic x-y'-z'' sequence, R = Rx(alpha) Ry(beta) Rz(gamma)."
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, reading ``-1e-6`` as a number (argparse itself knows ``-1`` and ``-1.5``
+    only, and takes ``-1e-6`` for an option); its sub-commands' parsers are of this class too."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -48,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .._robust import ROBUST_LOSSES, ROBUST_SCALES
     from ..models import MODELS
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="jaxcal", description="Kinematic calibration of parallel manipulators (JAX).", epilog=_EPILOG
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -94,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
     model_option(p)
     p.add_argument("--dof", type=int, choices=(6, 5, 3), help="measured DOF (6)")
     p.add_argument("--poses", type=int, default=50, help="number of random poses (50)")
-    p.add_argument("--seed", type=int, default=0, help="PRNG seed for the poses (0)")
+    p.add_argument("--seed", type=seed_option, default=0, help="PRNG seed for the poses (0)")
     p.add_argument("--rtol", type=float, default=1e-8, help="relative singular-value tolerance (1e-8)")
     p.add_argument("--measurement", help=MEASUREMENT_HELP + " (instead of --dof): its unknowns identified with the geometry")
     frame_options(p, "identify")
@@ -103,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dof", type=int, choices=(6, 5, 3), help="measured DOF (6, or the plan's)")
     p.add_argument("--poses", type=int, help="number of random poses (50)")
     p.add_argument("--plan", help="plan CSV of jaxcal design poses: measure at its poses instead")
-    p.add_argument("--seed", type=int, default=0, help="PRNG seed (0)")
+    p.add_argument("--seed", type=seed_option, default=0, help="PRNG seed (0)")
     p.add_argument("--out", required=True, help="measurement CSV to write")
     p.add_argument("--truth", required=True, help="JSON file for the true parameters")
     p.add_argument("--length-error", type=float, default=1e-4, help="std of length errors, m (1e-4)")
@@ -126,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
     model_option(p)
     p.add_argument("--method", choices=tuple(METHODS), default=DEFAULT_METHOD, help=f"({DEFAULT_METHOD})")
     p.add_argument("--param", default="auto", help="'auto' or the ridge mu / TSVD rank k (auto)")
-    p.add_argument("--rule", choices=RULES, default=DEFAULT_RULE, help=f"how --param auto chooses ({DEFAULT_RULE})")
+    p.add_argument("--rule", choices=RULES, help=f"how --param auto chooses ({DEFAULT_RULE})")
     p.add_argument("--base", choices=IDENTIFIED_SETS, default="complete",
                    help="identify the 6-DOF base set of the complete model, or the base set of "
                    "the measurement used (complete)")
@@ -136,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robust", choices=tuple(ROBUST_LOSSES),
                    help="robust identification against blunders: poses re-weighted by their residuals "
                    "(IRLS); result.json lists the down-weighted rows under 'outliers'")
-    p.add_argument("--robust-scale", choices=ROBUST_SCALES, default="mad",
+    p.add_argument("--robust-scale", choices=ROBUST_SCALES,
                    help="scale of the standardised residuals: their median (mad) or the stated noise std (mad)")
     p.add_argument("--prior", help="JSON of parameter tolerances (std), a prior towards the nominal (MAP; "
                    "use with --method ls): {\"default\": {\"m\": \"0.1 mm\", \"rad\": \"1 mrad\"}, "
@@ -293,6 +303,54 @@ def _broken_user_model(args):
     return None
 
 
+#: The options that name files a command writes (and ``--truth`` of ``simulate``); every other
+#: option or argument naming an existing file is one of its inputs.
+_OUTPUT_OPTIONS = ("out", "clean_out", "holdout_out", "plot")
+
+
+def _existing_files(value):
+    """The existing files an argument names: a path, a ``path.py:name`` reference, or a list."""
+    values = value if isinstance(value, (list, tuple)) else [value]
+    found = []
+    for item in values:
+        if not isinstance(item, (str, os.PathLike)):
+            continue
+        text = os.fspath(item)
+        for candidate in (text, text.rsplit(":", 1)[0] if ":" in text else ""):
+            if candidate and os.path.isfile(candidate):
+                found.append(candidate)
+                break
+    return found
+
+
+def _check_noise_options(args) -> None:
+    """A measurement's noise std, wherever a command takes one, is positive and finite: its
+    inverse weights the rows (named by the option, before anything runs)."""
+    for option, unit in (("position_std", "m"), ("orientation_std", "rad")):
+        value = getattr(args, option, None)
+        if value is not None and not 0 < value < float("inf"):
+            raise JaxcalInputError(f"--{option.replace('_', '-')} must be a positive number ({unit}), got {value!r}")
+
+
+def _refuse_inputs_as_outputs(args) -> None:
+    """Refuse an output path that is one of the command's own inputs (the same file, links
+    resolved), ``--force`` or not: an input is never overwritten."""
+    names = [n for n in _OUTPUT_OPTIONS if getattr(args, n, None)]
+    if args.command == "simulate" and getattr(args, "truth", None):
+        names.append("truth")
+    inputs = [(n, path) for n, value in vars(args).items() if n not in names for path in _existing_files(value)]
+    for name in names:
+        output = os.fspath(getattr(args, name))
+        if not os.path.exists(output):
+            continue
+        for given, path in inputs:
+            if os.path.samefile(output, path):
+                raise JaxcalInputError(
+                    f"cannot write {output} (--{name.replace('_', '-')}): it is the input given as "
+                    f"{given.replace('_', '-')} ({path}); choose another output path"
+                )
+
+
 def main(argv=None) -> int:
     """Run ``jaxcal ARGV`` and return its exit status (see the module docstring)."""
     args = build_parser().parse_args(argv)
@@ -305,6 +363,8 @@ def main(argv=None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
+            _check_noise_options(args)
+            _refuse_inputs_as_outputs(args)
             _configure_process()
             _COMMANDS[args.command](args)
     except JaxcalInputError as error:

@@ -5,20 +5,23 @@ import sys
 
 from .._errors import JaxcalInputError
 from .._manipulator import nominal_parameters_of, tool_point_of
+from .._methods import DEFAULT_RULE
+from .._seeds import key_from_seed
 from .._simulation import keys_from_seed
 from .._stages import held_names
 from ._common import ComputationFailed, describe, emit, error_line, instrument, model, task_error_line
 
 
 def check_simulation_options(args) -> None:
-    """The checks every ``jaxcal simulate`` makes before computing: error and noise sizes
-    ``>= 0``, two distinct output files, both writable."""
+    """The checks every ``jaxcal simulate`` makes before computing: error sizes ``>= 0`` (the
+    noise stds, ``> 0``, are checked by ``main`` for every command), two distinct output files,
+    both writable."""
     from .._io import check_output_path
 
-    for option in ("length_error", "angle_error", "position_std", "orientation_std"):
+    for option, unit in (("length_error", "m"), ("angle_error", "rad")):
         value = getattr(args, option)
         if value is not None and not value >= 0:
-            raise JaxcalInputError(f"--{option.replace('_', '-')} must be >= 0")
+            raise JaxcalInputError(f"--{option.replace('_', '-')} must be >= 0 ({unit}), got {value!r}")
     if getattr(args, "blunders", 0) < 0:
         raise JaxcalInputError(f"--blunders must be >= 0, got {args.blunders}")
     if getattr(args, "blunder_size", 1.0) is not None and not getattr(args, "blunder_size", 1.0) > 0:
@@ -74,7 +77,7 @@ def simulate(args) -> None:
     if not bool(ok):
         raise ComputationFailed("the simulated machine failed to reach some sampled pose")
     if args.blunders:
-        data, rows = jaxcal.plant_blunders(data, jax.random.fold_in(jax.random.PRNGKey(args.seed), 7), args.blunders,
+        data, rows = jaxcal.plant_blunders(data, jax.random.fold_in(key_from_seed(args.seed), 7), args.blunders,
                                            args.blunder_size)
         settings |= {"blunder_rows": [int(r) + 1 for r in rows], "blunder_size_m": args.blunder_size}
     if args.clean_out is None:
@@ -196,6 +199,15 @@ def calibrate(args) -> None:
     from .._data import pose_bucket
     from .._io import check_output_path, parse_floats, result_payload, write_json
 
+    # Options that mean nothing with the others given: refused before anything is read.
+    if args.method == "ls" and args.param != "auto":
+        raise JaxcalInputError("--param does not apply to --method ls")
+    if args.rule is not None and args.param != "auto":
+        raise JaxcalInputError(f"--rule chooses --param auto; with --param {args.param} it has nothing to choose")
+    if args.robust_scale is not None and args.robust is None:
+        raise JaxcalInputError("--robust-scale sets the scale of a robust loss: give --robust too")
+    rule = DEFAULT_RULE if args.rule is None else args.rule
+    robust_scale = "mad" if args.robust_scale is None else args.robust_scale
     manipulator = model(args)
     check_output_path(args.out, args.force)
     given, text = instrument(args)
@@ -209,8 +221,6 @@ def calibrate(args) -> None:
             f"{args.measurements}: {file.data.n_poses} poses x {file.dof} components = "
             f"{file.data.measured.size} measurements, fewer than the {len(identified)} parameters to identify"
         )
-    if args.method == "ls" and args.param != "auto":
-        raise JaxcalInputError("--param does not apply to --method ls")
     parameter = args.param
     if parameter != "auto":
         values = parse_floats(args.param, "--param")
@@ -221,7 +231,7 @@ def calibrate(args) -> None:
     if setup.prior is not None:  # the header's target std, where the prior file gives none
         header = jaxcal.prior_standard_deviations(setup.reference, parameters=setup.prior)
         prior = header if prior is None else np.where(np.isfinite(prior), prior, header)
-    robust = None if args.robust is None else jaxcal.RobustLoss(args.robust, scale=args.robust_scale)
+    robust = None if args.robust is None else jaxcal.RobustLoss(args.robust, scale=robust_scale)
     if args.max_iterations is not None and args.max_iterations < 1:
         raise JaxcalInputError(f"--max-iterations must be a positive integer, got {args.max_iterations}")
     options = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
@@ -232,7 +242,7 @@ def calibrate(args) -> None:
         manipulator, measurement, data, args.base, reference=setup.reference, robust=robust, prior=prior,
         second_stage=second,
     )
-    result = jaxcal.calibrate(problem, args.method, parameter, args.rule, **options)
+    result = jaxcal.calibrate(problem, args.method, parameter, rule, **options)
     uncertainty = jaxcal.parameter_uncertainty(result.problem, result.identification, result.pilot)
     sources = {"measurements": args.measurements, "base": args.base}
     if file.instrument is not None:

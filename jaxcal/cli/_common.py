@@ -1,5 +1,6 @@
 """What every command shares: printing, the model option, the failure exception."""
 
+import argparse
 import sys
 
 from .._errors import JaxcalError, JaxcalInputError
@@ -97,3 +98,15 @@ def describe(measurement) -> str:
     if isinstance(measurement, jaxcal.Measurement):
         return f"{measurement.dof}-DOF"
     return f"{type(measurement).__name__}: {', '.join(measurement.component_names)}"
+
+
+def seed_option(text: str) -> int:
+    """argparse type of ``--seed``: any non-negative integer (keys from seeds of any size:
+    :mod:`jaxcal._seeds`), else argparse's one-line error and exit status 2."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
+    return value
