@@ -5,8 +5,11 @@ import os
 
 from .._errors import JaxcalInputError
 from .._manipulator import nominal_parameters_of
+from .._seeds import key_from_seed
 from .._simulation import keys_from_seed
-from ._common import MEASUREMENT_HELP, ComputationFailed, describe, emit, instrument, instrumented, model, refuse_with_instrument
+from ._common import (
+    MEASUREMENT_HELP, ComputationFailed, describe, emit, instrument, instrumented, model, refuse_with_instrument, seed_option,
+)
 
 #: Plan sizes of the random plans the Monte Carlo of ``--validate`` compares with, as
 #: multiples of the optimised plan's N.
@@ -36,7 +39,7 @@ def add_parsers(command, model_option) -> None:
     poses.add_argument("--steps", type=int, default=0,
                        help="gradient steps from the exchange plan and the random plans (0: the exchange plan)")
     poses.add_argument("--starts", type=int, default=8, help="random plans K, compared with and started from (8)")
-    poses.add_argument("--seed", type=int, default=0, help="PRNG seed of the starts and the Monte Carlo (0)")
+    poses.add_argument("--seed", type=seed_option, default=0, help="PRNG seed of the starts and the Monte Carlo (0)")
     poses.add_argument("--include", metavar="PLAN.csv",
                        help="poses the plan must contain (home, fixtures): a plan file's task coordinates")
     _constraint_options(poses)
@@ -81,7 +84,7 @@ def add_parsers(command, model_option) -> None:
                       help="the estimator calibrate will run (tsvd, at the expected-GCV rank)")
     size.add_argument("--max-poses", type=int, help="the largest N tried (six times the fewest)")
     size.add_argument("--random", type=int, default=8, help="random plans per N (8)")
-    size.add_argument("--seed", type=int, default=0, help="PRNG seed of the random plans and the machines (0)")
+    size.add_argument("--seed", type=seed_option, default=0, help="PRNG seed of the random plans and the machines (0)")
     size.add_argument("--plot", metavar="PNG", help="also draw the curves into this PNG file")
     size.add_argument("--force", action="store_true", help="overwrite an existing --plot file")
     structure = sub.add_parser(
@@ -98,8 +101,16 @@ def add_parsers(command, model_option) -> None:
     structure.add_argument("--criterion", default="error", help=f"the plan's criterion, one of {', '.join(CRITERIA)} (error)")
     structure.add_argument("--plan-steps", type=int, default=100, help="plan optimiser steps (100)")
     structure.add_argument("--steps", type=int, default=50, help="structure optimiser steps (50)")
+    structure.add_argument("--jointly", action="store_true",
+                           help="optimise the plan's poses together with the dimensions (the plan moves with each "
+                           "structure step), instead of holding the plan fixed")
     structure.add_argument("--points-per-axis", type=int, default=4, help="targets per task axis (4)")
-    structure.add_argument("--seed", type=int, default=0, help="PRNG seed of the plan's starts (0)")
+    structure.add_argument("--seed", type=seed_option, default=0, help="PRNG seed of the plan's starts (0)")
+
+
+#: How far (m, or rad for a rotary actuator) a plan file's commands may be from the nominal
+#: inverse kinematics of its task coordinates (they are written with every digit).
+PLAN_COMMAND_TOLERANCE = 1e-9
 
 
 def _constraint_options(parser) -> None:
@@ -345,7 +356,7 @@ def _simulate_plan(args) -> None:
     from ._calibration_commands import check_simulation_options
 
     check_simulation_options(args)
-    tasks, metadata = design.read_plan(args.plan, manipulator)
+    tasks, metadata, commands = design.read_plan(args.plan, manipulator, with_commands=True)
     given, text = _plan_instrument(args, metadata)
     dof = args.dof if given is None else given.dof
     if dof is None:
@@ -369,6 +380,15 @@ def _simulate_plan(args) -> None:
             f"{args.plan}: the pose of row {int(unreached[0]) + 1} is not reached by {manipulator.name} "
             "inside its stroke"
         )
+    if commands is not None:  # read, not ignored: they must be the commands of the poses
+        gap = np.max(np.abs(commands - np.asarray(ik.actuators)), axis=-1)
+        off = np.flatnonzero(gap > PLAN_COMMAND_TOLERANCE)
+        if off.size:
+            raise JaxcalInputError(
+                f"{args.plan}: the commands of row {int(off[0]) + 1} differ by {gap[off[0]]:.3g} (m or rad) from the nominal "
+                f"inverse kinematics of its task coordinates ({off.size} rows in all); a plan's poses are its task "
+                "coordinates: delete the command columns or make them agree"
+            )
     # The keys as in jaxcal simulate: the same seed, the same machine.
     error_key, data_key = keys_from_seed(args.seed)
     true = jaxcal.perturb_parameters(nominal_parameters_of(robot), error_key, args.length_error, args.angle_error)
@@ -535,9 +555,9 @@ def design_structure(args) -> None:
             raise JaxcalInputError(f"--{option.replace('_', '-')} must be at least {least}")
     _check_plan_size(manipulator, args.dof, args.poses)
     problem = design.design_problem(manipulator, dof=args.dof, points_per_axis=args.points_per_axis)
-    plan = design.optimise_plan(problem, args.poses, args.criterion, args.plan_steps, 4, jax.random.PRNGKey(args.seed))
+    plan = design.optimise_plan(problem, args.poses, args.criterion, args.plan_steps, 4, key_from_seed(args.seed))
     gradient = design.structure_gradient(problem, plan.tasks, names)
-    result = design.optimise_structure(problem, plan.tasks, names, args.steps)
+    result = design.optimise_structure(problem, plan.tasks, names, args.steps, move_plan=args.jointly)
 
     def floats(a):
         return [float(v) for v in np.asarray(a)]
@@ -545,7 +565,7 @@ def design_structure(args) -> None:
     payload = {
         "model": manipulator.name, "dof": args.dof, "poses": args.poses, "plan_criterion": args.criterion,
         "targets": int(problem.targets.shape[0]), "dimensions": list(names),
-        "units": ["rad" if n == "rail_spacing" else "m" for n in names],
+        "units": [design.DIMENSION_UNITS[n] for n in names],
         "nominal": floats(gradient.values),
         "predicted_mean_position_error_m": float(gradient.loss),
         "gradient_m_per_unit": floats(gradient.gradient),
@@ -557,14 +577,17 @@ def design_structure(args) -> None:
         "nominal_condition": float(result.nominal_condition),
         "optimised_condition": float(result.optimised_condition),
         "steps": args.steps,
+        "jointly": args.jointly,
+        "plan": [floats(row) for row in np.asarray(result.tasks)],
     }
     lines = [f"predicted mean position error after calibration of {manipulator.name} ({args.dof}-DOF, a plan of "
              f"{args.poses} poses optimised for {args.criterion}): {float(gradient.loss) * 1e6:.3f} um",
-             "  dimension         nominal     gradient (um per unit)   central differences   rel. error"]
-    for n, v, g, d, e in zip(names, payload["nominal"], payload["gradient_m_per_unit"],
-                             payload["central_differences_m_per_unit"], payload["relative_error"]):
-        lines.append(f"  {n:<16} {v:9.5f}   {g * 1e6:14.6f}          {d * 1e6:14.6f}   {e:9.2e}")
-    lines.append(f"optimised ({args.steps} Adam steps; condition number <= {payload['condition_bound']:.4g}, "
+             "  dimension         nominal  unit   gradient (um per unit)   central differences   rel. error"]
+    for n, u, v, g, d, e in zip(names, payload["units"], payload["nominal"], payload["gradient_m_per_unit"],
+                                payload["central_differences_m_per_unit"], payload["relative_error"]):
+        lines.append(f"  {n:<16} {v:9.5f}  {u:<4}  {g * 1e6:14.6f}          {d * 1e6:14.6f}   {e:9.2e}")
+    moved = "the plan moving with the dimensions" if args.jointly else "the plan held fixed"
+    lines.append(f"optimised ({args.steps} Adam steps, {moved}; condition number <= {payload['condition_bound']:.4g}, "
                  f"nominal worst {payload['nominal_condition']:.4g}): "
                  + ", ".join(f"{n} {v:.5f}" for n, v in zip(names, payload["optimised"]))
                  + f"; predicted error {float(result.optimised_loss) * 1e6:.3f} um "

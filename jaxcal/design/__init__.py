@@ -29,6 +29,7 @@ from ._sequential import NextPoses, measured_tasks, next_poses
 from ._size import PlanSize, plan_size, size_grid
 from ._structure import (
     DESIGN_DIMENSIONS,
+    DIMENSION_UNITS,
     DesignMap,
     StructureGradient,
     StructureOptimisation,
@@ -54,6 +55,7 @@ __all__ = [
     "CRITERIA",
     "Criterion",
     "DESIGN_DIMENSIONS",
+    "DIMENSION_UNITS",
     "DesignMap",
     "DesignProblem",
     "ESTIMATORS",

@@ -19,7 +19,10 @@ step is relative) minimises
     log(loss) + CONSTRAINT_WEIGHT * sum_t (relu(log(cond_t / bound))^2 + stroke_violation_t / (1 mm)^2),
 
 and keeps the best iterate that satisfies the constraint (the nominal geometry when none does
-better).
+better). With ``move_plan=True`` the plan moves with the structure (structure and plan
+optimised jointly): the same Adam steps move its poses' fractions of the output range, projected
+back onto it. Either way the constraint includes that every pose of the plan is reached inside
+the new geometry's stroke.
 """
 
 import equinox as eqx
@@ -28,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .._arrays import device_array
 from .._errors import JaxcalInputError
 from .._kinematics import inverse_kinematics
 from ._design_problem import DesignProblem, stroke_violation, with_geometry
@@ -40,6 +44,11 @@ DESIGN_DIMENSIONS = {
     "3prs": ("base_radius", "platform_radius", "link_length", "rail_spacing"),
     "ru-pus-prs": ("column_height", "base_radius", "platform_radius", "link_length"),
     "hexapod": ("base_radius", "platform_radius", "base_pair_angle", "platform_pair_angle"),
+}
+#: The unit of each design dimension (a model field), by name.
+DIMENSION_UNITS = {
+    "base_radius": "m", "platform_radius": "m", "link_length": "m", "column_height": "m",
+    "rail_spacing": "rad", "base_pair_angle": "deg", "platform_pair_angle": "deg",
 }
 #: Weight of the constraint violation in the structure optimisation's loss.
 CONSTRAINT_WEIGHT = 100.0
@@ -169,10 +178,14 @@ def design_map(problem: DesignProblem, tasks, names: tuple, first, second) -> De
 class StructureOptimisation(eqx.Module):
     """Result of :func:`optimise_structure`.
 
-    **Fields:** `names` (static); `nominal`, `optimised` (n,) the dimensions (m, rad);
-    `nominal_loss`, `optimised_loss` the predicted mean position error (m); `condition_bound`;
-    `nominal_condition`, `optimised_condition` the worst loop-closure condition number over the
-    targets; `history` (steps + 1,) the structure loss of every iterate (m)."""
+    **Fields:** `names` (static); `nominal`, `optimised` (n,) the dimensions (m, rad or deg:
+    :data:`DIMENSION_UNITS`); `nominal_loss` the predicted mean position error (m) of the
+    nominal geometry with the given plan, `optimised_loss` that of the optimised geometry with
+    `tasks`; `condition_bound`; `nominal_condition`, `optimised_condition` the worst loop-closure
+    condition number over the targets; `history` (steps + 1,) the structure loss of every
+    iterate (m); `tasks` (N, n_task) the plan of the optimised geometry (m, rad): the given
+    plan, or where the plan moved with the structure (``move_plan=True``), the moved one;
+    `plan_moved` (static) which of the two."""
 
     names: tuple = eqx.field(static=True)
     nominal: jax.Array
@@ -183,61 +196,114 @@ class StructureOptimisation(eqx.Module):
     nominal_condition: jax.Array
     optimised_condition: jax.Array
     history: jax.Array
+    tasks: jax.Array
+    plan_moved: bool = eqx.field(static=True, default=False)
+
+
+def _plan_tasks(manipulator, fractions):
+    lower, upper = manipulator.output_range_bounds
+    return lower + (upper - lower) * fractions
 
 
 @program
-def _optimise_structure(problem, tasks, names, nominal, bound, steps, learning_rate):
-    def objective(log_values):
-        values = jnp.exp(log_values)
-        loss = structure_loss(problem, tasks, names, values)
+def _optimise_structure(problem, tasks, names, nominal, bound, steps, learning_rate, move_plan):
+    # ``move_plan`` is data (one program for both modes): held fixed, the plan's fractions get
+    # no gradient, so Adam never moves them, and the plan is ``tasks`` exactly.
+    lower, upper = problem.manipulator.output_range_bounds
+
+    def plan_of(x):
+        return jnp.where(move_plan, _plan_tasks(problem.manipulator, x["fractions"]), tasks)
+
+    def objective(x):
+        values = jnp.exp(x["log_values"])
+        plan = plan_of(x)
+        loss = structure_loss(problem, plan, names, values)
         condition, violation, reached = workspace_margins(problem, names, values)
-        excess = jnp.sum(jax.nn.relu(jnp.log(condition / bound)) ** 2) + jnp.sum(violation) / 1e-6
-        feasible = jnp.all(reached) & jnp.all(condition <= bound)
+        # The plan's own poses, reached inside the stroke of the new geometry.
+        manipulator = with_dimensions(problem.manipulator, names, values)
+        ik = inverse_kinematics(manipulator, nominal_parameters_of(manipulator), plan)
+        violation = jnp.sum(violation) + jnp.sum(stroke_violation(manipulator, ik.actuators))
+        excess = jnp.sum(jax.nn.relu(jnp.log(condition / bound)) ** 2) + violation / 1e-6
+        feasible = jnp.all(reached) & jnp.all(condition <= bound) & jnp.all(ik.converged & ik.within_stroke)
         return jnp.log(loss) + CONSTRAINT_WEIGHT * excess, (loss, feasible)
 
     optimiser = optax.adam(learning_rate)
     value_and_grad = jax.value_and_grad(objective, has_aux=True)
-    start = jnp.log(nominal)
+    start = {"log_values": jnp.log(nominal), "fractions": jnp.clip((tasks - lower) / (upper - lower), 0.0, 1.0)}
+
+    def select(condition, a, b):
+        return jax.tree_util.tree_map(lambda u, v: jnp.where(condition, u, v), a, b)
 
     def step(carry, _):
         x, state, best_x, best_loss = carry
         (_, (loss, feasible)), grad = value_and_grad(x)
-        usable = jnp.all(jnp.isfinite(grad)) & jnp.isfinite(loss)
+        grad = dict(grad, fractions=jnp.where(move_plan, grad["fractions"], 0.0))
+        usable = jnp.isfinite(loss) & jnp.all(jnp.isfinite(grad["log_values"])) & jnp.all(jnp.isfinite(grad["fractions"]))
         better = feasible & usable & (loss < best_loss)
-        best_x, best_loss = jnp.where(better, x, best_x), jnp.where(better, loss, best_loss)
-        updates, state = optimiser.update(jnp.where(usable, grad, 0.0), state, x)
-        return (optax.apply_updates(x, updates), state, best_x, best_loss), loss
+        best_x, best_loss = select(better, x, best_x), jnp.where(better, loss, best_loss)
+        grad = jax.tree_util.tree_map(lambda g: jnp.where(usable, g, 0.0), grad)
+        updates, state = optimiser.update(grad, state, x)
+        moved = optax.apply_updates(x, updates)
+        # Back onto the output range, where a pose may sit on its limits.
+        return (dict(moved, fractions=jnp.clip(moved["fractions"], 0.0, 1.0)), state, best_x, best_loss), loss
 
     (_, (loss0, _)), _ = value_and_grad(start)
     (x, _, best_x, best_loss), history = jax.lax.scan(
         step, (start, optimiser.init(start), start, loss0), None, length=steps)
     (_, (loss, feasible)), _ = value_and_grad(x)
-    better = feasible & (loss < best_loss)
-    best_x = jnp.where(better, x, best_x)
-    return jnp.exp(best_x), jnp.concatenate([history, loss[None]])
+    best_x = select(feasible & (loss < best_loss), x, best_x)
+    return jnp.exp(best_x["log_values"]), plan_of(best_x), jnp.concatenate([history, loss[None]])
 
 
 def optimise_structure(
     problem: DesignProblem, tasks, names: tuple = None, steps: int = 100, learning_rate: float = 0.02,
-    condition_bound: float = None,
+    condition_bound: float = None, *, move_plan: bool = False,
 ) -> StructureOptimisation:
     """Optimise the design dimensions ``names`` (the model's :data:`DESIGN_DIMENSIONS`) for the
-    structure loss with the plan ``tasks`` under the workspace constraint (see the module
-    docstring). ``condition_bound``: the bound on the loop-closure Jacobian's condition number
-    over the targets (1.5 times the nominal geometry's worst by default); ``learning_rate``:
-    Adam's step in the logarithms of the dimensions (0.02: 2 % per step at most, about)."""
+    structure loss with the plan ``tasks`` (N, n_task) under the workspace constraint (see the
+    module docstring).
+
+    - `condition_bound`: the bound on the loop-closure Jacobian's condition number over the
+      targets (1.5 times the nominal geometry's worst by default).
+    - `learning_rate`: Adam's step in the logarithms of the dimensions (0.02: 2 % per step at
+      most, about), and with ``move_plan`` in the plan's fractions of the output range.
+    - `move_plan`: optimise the plan and the structure jointly: the poses move with the same
+      Adam steps (fractions of the output range, projected back onto it after each step, as
+      :func:`jaxcal.design.optimise_plan` does); ``tasks`` is the starting plan. Held fixed or
+      moved, an iterate counts only where every pose of its plan is reached inside the stroke
+      of its geometry. Both modes are one compiled program.
+
+    The result is the best feasible iterate (the nominal geometry and ``tasks`` when none is
+    better), so ``optimised_loss <= nominal_loss``.
+    """
     names = design_dimensions(problem.manipulator) if names is None else tuple(names)
-    nominal = jnp.asarray([float(getattr(problem.manipulator, n)) for n in names])
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+        raise JaxcalInputError(f"steps must be a whole number >= 0, got {steps!r}")
+    if isinstance(learning_rate, bool) or not isinstance(learning_rate, (int, float)) or not learning_rate > 0:
+        raise JaxcalInputError(f"learning_rate must be a positive number, got {learning_rate!r}")
+    if not isinstance(move_plan, bool):
+        raise JaxcalInputError(f"move_plan must be True or False, got {move_plan!r}")
+    tasks = np.asarray(tasks, dtype=np.float64)
+    n_task = len(problem.manipulator.task_components)
+    if tasks.ndim != 2 or tasks.shape[1] != n_task:
+        raise JaxcalInputError(f"tasks must have shape (N, {n_task}), got {tuple(tasks.shape)}")
+    nominal = device_array(np.array([float(getattr(problem.manipulator, n)) for n in names]), jnp.float64)
     condition, _, reached = workspace_margins(problem, names, nominal)
     if not bool(jnp.all(reached)):
         raise JaxcalInputError("the nominal geometry does not reach its whole output range")
+    ik = inverse_kinematics(problem.manipulator, problem.params, device_array(tasks, jnp.float64))
+    missed = np.flatnonzero(~np.asarray(ik.converged & ik.within_stroke))
+    if missed.size:
+        raise JaxcalInputError(f"pose {int(missed[0]) + 1} of the plan ({missed.size} in all) is not reached inside "
+                               "the stroke of the nominal geometry")
     worst = jnp.max(condition)
     bound = 1.5 * worst if condition_bound is None else jnp.asarray(float(condition_bound))
     if not bool(worst <= bound):
         raise JaxcalInputError(f"the nominal geometry's condition number {float(worst):.4g} exceeds the bound {float(bound):.4g}")
-    optimised, history = _optimise_structure(problem, tasks, names, nominal, bound, int(steps), float(learning_rate))
+    optimised, plan, history = _optimise_structure(problem, device_array(tasks, jnp.float64), names, nominal, bound, int(steps),
+                                                   device_array(learning_rate, jnp.float64), device_array(move_plan))
     condition_after, _, _ = workspace_margins(problem, names, optimised)
     return StructureOptimisation(
-        names, nominal, optimised, history[0], structure_loss(problem, tasks, names, optimised), bound, worst,
-        jnp.max(condition_after), history,
+        names, nominal, optimised, history[0], structure_loss(problem, plan, names, optimised), bound, worst,
+        jnp.max(condition_after), history, plan, move_plan,
     )
