@@ -30,6 +30,7 @@ from ._kinematics import forward_kinematics, inverse_kinematics
 from ._manipulator import AbstractManipulator, nominal_parameters_of, tool_point_of
 from ._parameters import AbstractParameters
 from ._programs import program
+from ._sizes import check_memory, kinematics_bytes
 
 
 class CompensationTable(eqx.Module):
@@ -112,6 +113,11 @@ def compensation_table(manipulator: AbstractManipulator, params: AbstractParamet
     - `points_per_axis`: ``G`` (an int >= 2, every task coordinate) or one per task coordinate.
     """
     sizes = _grid_sizes(manipulator, points_per_axis)
+    nodes = int(np.prod(sizes, dtype=object))
+    # Two inverse kinematics per node, and as many cell midpoints for its interpolation error.
+    check_memory(3 * kinematics_bytes(manipulator, nodes),
+                 f"a compensation table of {nodes} nodes of {manipulator.name} (and its interpolation error)",
+                 "fewer points per axis (--grid)")
     bounds = np.asarray(manipulator.output_range, dtype=np.float64)  # the grid on the host
     axes = tuple(np.linspace(lo, hi, g) for (lo, hi), g in zip(bounds, sizes))
     tasks = np.stack([m.ravel() for m in np.meshgrid(*axes, indexing="ij")], axis=-1)

@@ -228,3 +228,60 @@ def output_error_statistics(
     return jax.vmap(lambda m, t: output_errors(manipulator, m, t, targets, align=align).statistics(), in_axes=in_axes)(
         model_params, true_params
     )
+
+
+#: Targets per compiled call of :func:`grid_output_error_statistics` (a few hundred MB of
+#: kinematics per chunk at the built-in models' sizes: see :mod:`jaxcal._sizes`).
+GRID_CHUNK = 32768
+
+
+def grid_targets(manipulator: AbstractManipulator, points_per_axis: int, start: int, stop: int) -> np.ndarray:
+    """Rows ``start:stop`` (flat, C order) of :func:`jaxcal.task_grid`, built alone on the host:
+    (stop - start, n_task), SI units."""
+    bounds = np.asarray(manipulator.output_range, dtype=np.float64)
+    axes = [np.linspace(lo, hi, points_per_axis) for lo, hi in bounds]
+    index = np.unravel_index(np.arange(start, stop), (points_per_axis,) * len(axes))
+    return np.stack([axis[i] for axis, i in zip(axes, index)], axis=-1)
+
+
+def grid_output_error_statistics(
+    manipulator: AbstractManipulator, model_params, true_params, points_per_axis: int, chunk: int = GRID_CHUNK,
+    progress=None,
+) -> OutputErrorStatistics:
+    """:class:`OutputErrorStatistics` over the whole grid :func:`jaxcal.task_grid` of
+    ``points_per_axis`` points per task axis, computed ``chunk`` targets at a time: one compiled
+    program of ``chunk`` targets whatever the grid (the last chunk padded with a target of its
+    own, whose copies are not counted), and the grid itself never held whole. The same
+    statistics as ``output_errors(...).statistics()`` over the whole grid (its means summed in
+    another order: equal to rounding). ``progress(done, total)``, where given, is called after
+    each chunk with the targets done so far."""
+    total = int(points_per_axis) ** len(manipulator.output_range)
+    chunk = max(1, min(int(chunk), total))
+    maxima = np.zeros(4)
+    sums = np.zeros(4)
+    count = 0
+    task = np.zeros(len(manipulator.output_range))
+    for start in range(0, total, chunk):
+        stop = min(start + chunk, total)
+        targets = grid_targets(manipulator, points_per_axis, start, stop)
+        if stop - start < chunk:  # the same program for the last chunk
+            targets = np.concatenate([targets, np.repeat(targets[-1:], chunk - (stop - start), axis=0)])
+        errors = jax.device_get(output_errors(manipulator, model_params, true_params, jax.device_put(targets)))
+        valid = slice(0, stop - start)
+        ok = np.asarray(errors.ok)[valid]
+        values = np.stack([np.asarray(e)[valid][ok] for e in
+                           (errors.position_error, errors.orientation_error, errors.tilt_error, errors.spin_error)])
+        if ok.any():
+            maxima = np.maximum(maxima, values.max(axis=1))
+            sums += values.sum(axis=1)
+            task = np.maximum(task, np.abs(np.asarray(errors.task_error)[valid][ok]).max(axis=0))
+        count += int(ok.sum())
+        if progress is not None:
+            progress(stop, total)
+    if count:
+        means = sums / count
+    else:
+        maxima = means = np.full(4, np.nan)
+        task = np.full_like(task, np.nan)
+    interleaved = [v for pair in zip(maxima, means) for v in pair]
+    return OutputErrorStatistics(*(np.float64(v) for v in interleaved), np.int64(total), np.int64(total - count), task)

@@ -39,6 +39,7 @@ from ._measurement import AbstractMeasurement, Measurement
 from ._parameters import parameter_indices, parameter_names
 from ._programs import program
 from ._seeds import key_from_seed
+from ._sizes import check_memory, jacobian_bytes
 
 #: Default relative tolerance on singular values for the numerical rank.
 RANK_RTOL = 1e-8
@@ -240,6 +241,11 @@ def model_identifiability(
         raise JaxcalInputError(f"the number of poses must be a positive integer, got {n_poses!r}")
     if params is None:
         params = nominal_parameters_of(manipulator)
+    n_params = len(parameter_names(params))
+    # The Jacobian, and the SVD of its (n_poses * dof, n_params) copy.
+    check_memory(jacobian_bytes(manipulator, n_poses, measurement.dof, n_params)
+                 + 16.0 * n_poses * measurement.dof * n_params,
+                 f"the identifiability of {manipulator.name} from {n_poses} poses", "lower n_poses (--poses)")
     tasks = sample_tasks(manipulator, key_from_seed(seed), int(n_poses))
     commanded = manipulator.commanded
     ik = inverse_kinematics(commanded, params if commanded is manipulator else nominal_parameters_of(commanded), tasks)

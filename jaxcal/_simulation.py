@@ -23,6 +23,7 @@ from ._measurement import Measurement
 from ._parameters import AbstractParameters, flatten_parameters, parameter_units
 from ._programs import program
 from ._seeds import key_from_seed
+from ._sizes import check_memory, kinematics_bytes
 
 #: Default standard deviation of length / position errors, m.
 LENGTH_ERROR = 1e-4
@@ -81,9 +82,13 @@ def simulate_measurements(
     output range: for a :class:`jaxcal.MeasurementFrames`, the wrapped manipulator's, measured
     through the frames (``true_params`` a :class:`jaxcal.FramedParameters`).
     """
-    pose_key, noise_key = jax.random.split(key)
     commanded = manipulator.commanded  # for jaxcal.MeasurementFrames: the manipulator it wraps
     contact = touches(measurement)
+    # Checked while the program is traced: before anything of it is allocated.
+    draws = n_poses * (CONTACT_DRAWS if contact else 1)
+    check_memory(kinematics_bytes(commanded, draws), f"simulating {n_poses} poses of {manipulator.name}",
+                 "lower n_poses (--poses)")
+    pose_key, noise_key = jax.random.split(key)
     tasks = sample_tasks(commanded, pose_key, n_poses * (CONTACT_DRAWS if contact else 1))
     ik = inverse_kinematics(commanded, nominal_parameters_of(commanded), tasks)
     actuators, ok = ik.actuators, ik.converged & ik.within_stroke

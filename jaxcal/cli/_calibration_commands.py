@@ -9,7 +9,9 @@ from .._methods import DEFAULT_RULE
 from .._seeds import key_from_seed
 from .._simulation import keys_from_seed
 from .._stages import held_names
-from ._common import ComputationFailed, describe, emit, error_line, instrument, model, task_error_line
+from .._evaluation import GRID_CHUNK, grid_output_error_statistics
+from .._sizes import check_memory, kinematics_bytes
+from ._common import Progress, ComputationFailed, describe, emit, error_line, instrument, model, task_error_line
 
 
 def check_simulation_options(args) -> None:
@@ -356,12 +358,21 @@ def evaluate(args) -> None:
     if args.measurements is not None:
         return _evaluate_held_out(args, manipulator, identified)
     true = jaxcal.read_parameters(args.truth, manipulator)
-    targets = jaxcal.task_grid(manipulator, args.points_per_axis)
-    before = jaxcal.output_errors(manipulator, nominal_parameters_of(manipulator), true, targets).statistics()
-    after = jaxcal.output_errors(manipulator, identified, true, targets).statistics()
+    count = args.points_per_axis ** len(manipulator.output_range)
+    chunk = min(GRID_CHUNK, count)
+    check_memory(kinematics_bytes(manipulator, count if args.align else chunk),
+                 f"evaluating {count} targets of {manipulator.name}" + (" with --align (all at once)" if args.align else ""),
+                 "lower --points-per-axis")
+    long = count > chunk  # long work says so
+    if long:
+        sys.stderr.write(f"jaxcal evaluate: {count} targets, before and after calibration, in chunks of {chunk}\n")
+    before = grid_output_error_statistics(manipulator, nominal_parameters_of(manipulator), true, args.points_per_axis,
+                                          chunk, Progress("evaluate", "targets before calibration") if long else None)
+    after = grid_output_error_statistics(manipulator, identified, true, args.points_per_axis, chunk,
+                                         Progress("evaluate", "targets after calibration") if long else None)
     payload = {
         "model": manipulator.name,
-        "targets": int(targets.shape[0]),
+        "targets": count,
         "measurement_point_m": list(manipulator.measurement_point),
         "tool_point_m": list(tool_point_of(manipulator)),
         "before": before.as_dict(manipulator),
@@ -369,11 +380,12 @@ def evaluate(args) -> None:
     }
     rows = [("before", before), ("after", after)]
     if args.align:
+        targets = jaxcal.task_grid(manipulator, args.points_per_axis)
         aligned = jaxcal.output_errors(manipulator, identified, true, targets, align=True).statistics()
         payload["after_aligned"] = aligned.as_dict(manipulator)
         rows.append(("aligned", aligned))
     tool = ", ".join(f"{v:g}" for v in tool_point_of(manipulator))
-    lines = [f"output errors of {manipulator.name} over {targets.shape[0]} targets of the output range, at the tool "
+    lines = [f"output errors of {manipulator.name} over {count} targets of the output range, at the tool "
              f"point ({tool}) m of the platform frame (against the pose the model predicts; tilt: of the tool axis, "
              "spin: about it" + ("; aligned: after calibration, less the best rigid motion" if args.align else "") + "):"]
     if _instrument_frame(args.params) and not args.align:
@@ -381,12 +393,12 @@ def evaluate(args) -> None:
                      "weakest geometric combinations: --align shows the errors that remain once a set-up fixes the frame)")
     for label, errors in rows:
         if int(errors.n_failed):  # statistics over the rest would read as if they covered all
-            lines.append(f"  {label:<6} {int(errors.n_failed)} of {targets.shape[0]} targets not reached: no statistics")
+            lines.append(f"  {label:<6} {int(errors.n_failed)} of {count} targets not reached: no statistics")
         else:
             lines.append(f"  {label:<6} {error_line(errors)}")
             lines.append(f"  {'':<6} {task_error_line(errors, manipulator)}")
     emit(args, payload, "\n".join(lines))
-    failed = [f"{int(e.n_failed)} of {targets.shape[0]} targets not reached {label} calibration"
+    failed = [f"{int(e.n_failed)} of {count} targets not reached {label} calibration"
               for label, e in (("before", before), ("after", after)) if int(e.n_failed)]
     if failed:
         raise ComputationFailed("; ".join(failed) + " (inverse kinematics of the model or forward "
@@ -454,6 +466,26 @@ def compensate(args) -> None:
          f"  {error_line(correction.statistics())}")
 
 
+def _check_table_file_fits(path, manipulator, sizes) -> None:
+    """Refuse a table whose file would not fit on its disk (about 24 bytes a value: the task
+    coordinates, the commands and their corrections of every node)."""
+    import shutil
+
+    import numpy as np
+
+    from .._sizes import format_bytes
+
+    counts = [sizes] * len(manipulator.task_components) if np.ndim(sizes) == 0 else list(sizes)
+    if not all(float(c).is_integer() and c >= 2 for c in counts):
+        return  # compensation_table names what is wrong
+    nodes = int(np.prod([int(c) for c in counts], dtype=object))
+    estimate = nodes * (len(manipulator.task_components) + 2 * manipulator.n_actuators) * 24
+    free = shutil.disk_usage(os.path.dirname(os.path.abspath(path))).free
+    if estimate > free:
+        raise JaxcalInputError(f"a table of {nodes} nodes would be a file of about {format_bytes(estimate)}, more than "
+                               f"the {format_bytes(free)} free where {path} goes: fewer points per axis (--grid)")
+
+
 def export(args) -> None:
     import numpy as np
 
@@ -466,6 +498,7 @@ def export(args) -> None:
     sizes = parse_floats(args.grid, "--grid")
     if len(sizes) == 1:
         sizes = sizes[0]
+    _check_table_file_fits(args.out, manipulator, sizes)
     table = jaxcal.compensation_table(manipulator, params, sizes)
     reachable = int(np.asarray(table.reachable).sum())
     if not reachable:

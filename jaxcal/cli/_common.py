@@ -110,3 +110,30 @@ def seed_option(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
     return value
+
+
+class Progress:
+    """``progress(done, total)`` for long work: on stderr, a line that rewrites itself where
+    stderr is a terminal, else a plain line at every tenth of the work; each with the time
+    left, estimated from the time so far."""
+
+    def __init__(self, command: str, what: str, stream=None):
+        import time
+
+        self._clock = time.monotonic
+        self._start = self._clock()
+        self._label = f"jaxcal {command}: {what}"
+        self._stream = sys.stderr if stream is None else stream
+        self._terminal = bool(getattr(self._stream, "isatty", lambda: False)())
+        self._next_tenth = 1
+
+    def __call__(self, done: int, total: int) -> None:
+        elapsed = self._clock() - self._start
+        left = elapsed * (total - done) / done if done else float("nan")
+        text = f"{self._label}: {done} of {total} ({100 * done / total:.0f} %), about {left:.0f} s left"
+        if self._terminal:
+            self._stream.write("\r" + text + ("\n" if done >= total else ""))
+        elif done >= total or 10 * done >= self._next_tenth * total:
+            self._stream.write(text + "\n")
+            self._next_tenth = 10 * done // total + 1
+        self._stream.flush()

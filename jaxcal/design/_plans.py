@@ -53,6 +53,7 @@ from ._design_problem import DesignProblem, check_plan_size, plan_rows, pose_row
 from ._indices import CRITERIA, PlanIndices, check_criterion, indices_of_rows, spectral_indices
 from ._selection import exchange_plan
 from .._programs import program
+from .._sizes import check_memory, jacobian_bytes
 
 #: Weight of the squared stroke violation (m^2) in the loss.
 STROKE_PENALTY = 1e6
@@ -264,6 +265,15 @@ def optimise_plan(
             "stroke_margin, min_separation and visible constrain the exchange plan, which the gradient steps "
             "cannot keep: give steps=0 with them"
         )
+    # The rows of every starting plan (the exchange plan's and the random ones) at once; the
+    # gradient program's own temporaries come on top.
+    if start_tasks is None:
+        plans = (1 if exchange else 0) + _check_count("starts", starts, 0 if exchange else 1)
+    else:
+        plans = int(np.shape(start_tasks)[0]) if np.ndim(start_tasks) == 3 else 1
+    check_memory(plans * jacobian_bytes(problem.manipulator, n_poses, problem.measurement.dof, len(problem.identified)),
+                 f"{plans} plans of {n_poses} poses of {problem.manipulator.name}",
+                 "lower n_poses (--poses) or starts (--starts)")
     include = np.zeros((0, n_task)) if include is None else np.asarray(include, dtype=np.float64).reshape(-1, n_task)
     fixed = include.shape[0]
     if start_tasks is None:
