@@ -18,14 +18,20 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PACKAGE = os.path.join(ROOT, "jaxcal")
 
 _IMPORT_CHECK = """
-import os, sys
+import os, signal, sys, warnings
 import jax
+import numpy as np
 before = dict(os.environ)
 x64 = jax.config.jax_enable_x64
+numpy_state = (np.geterr(), np.get_printoptions())
+handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGPIPE)}
+filters = list(warnings.filters)
 import jaxcal, jaxcal.study, jaxcal.testing
 assert dict(os.environ) == before, {k: v for k, v in os.environ.items() if before.get(k) != v}
 assert jax.config.jax_enable_x64 == x64
-assert "numpy" not in sys.modules or True
+assert (np.geterr(), np.get_printoptions()) == numpy_state
+assert {s: signal.getsignal(s) for s in handlers} == handlers
+assert list(warnings.filters) == filters
 print("ok")
 """
 

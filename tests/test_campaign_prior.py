@@ -44,10 +44,27 @@ def test_map_with_the_true_tolerances_beats_least_squares(case):
     robot, nominal, true, measurement, data = case
     std = jaxcal.prior_standard_deviations(nominal, default={"m": 1e-4, "rad": 1e-3})
     map_result = jaxcal.identify(jaxcal.CalibrationProblem(robot, measurement, data, prior=std), jaxcal.LeastSquares())
-    ls = jaxcal.identify(jaxcal.CalibrationProblem(robot, measurement, data), jaxcal.LeastSquares())
     assert bool(map_result.converged)
-    # 40 poses, seed 1: LS 19.9 um, MAP 9.5 um (max position error over the output range).
-    assert _max_position_error(robot, map_result.params, true) < 0.7 * _max_position_error(robot, ls.params, true)
+    # Over 8 machines (one vmapped batch, 40 poses each): the max position error over the
+    # output range, MAP with the true tolerances against least squares.
+    identified = jaxcal.resolve_identified(robot, measurement, "complete")
+    grid = jaxcal.task_grid(robot, 5)
+
+    def trial(key):
+        error_key, data_key = jax.random.split(key)
+        machine = jaxcal.perturb_parameters(nominal, error_key)
+        sample, _ = jaxcal.simulate_measurements(robot, machine, measurement, data_key, 40)
+        errors = []
+        for prior in (std, None):
+            fit = jaxcal.identify(jaxcal.CalibrationProblem(robot, measurement, sample, identified, prior=prior),
+                                  jaxcal.LeastSquares())
+            errors.append(jaxcal.output_errors(robot, fit.params, machine, grid).statistics().max_position_error)
+        return errors[0], errors[1]
+
+    with_prior, plain = (np.asarray(e) for e in jax.jit(jax.vmap(trial))(jax.random.split(jax.random.PRNGKey(21), 8)))
+    assert np.all(np.isfinite(with_prior)) and np.all(np.isfinite(plain))
+    assert np.median(with_prior) < 0.7 * np.median(plain), (with_prior, plain)
+    assert np.sum(with_prior < plain) >= 7, (with_prior, plain)
     # The posterior's standard errors are below the prior's.
     problem = jaxcal.CalibrationProblem(robot, measurement, data, prior=std)
     uncertainty = jaxcal.parameter_uncertainty(problem, map_result)

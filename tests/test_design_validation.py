@@ -14,7 +14,6 @@ import pytest
 
 import jaxcal
 from jaxcal import design
-from jaxcal._identification import STATUS_NAMES
 from jaxcal.cli._design_commands import _validation_lines
 
 TRIALS, N_POSES = 4, 10
@@ -42,7 +41,9 @@ def test_monte_carlo_calibrates_the_same_machines(runs):
     for run, poses in ((shared, N_POSES), (per_trial, N_POSES - 2)):
         assert run.n_poses.tolist() == [poses] * TRIALS
         assert run.simulation_ok.all() and run.truncation_rank.shape == (TRIALS,)
-        assert set(run.tsvd_status.tolist()) <= set(STATUS_NAMES)
+        # A converged calibration has its numbers (error_distribution leaves the others out).
+        converged = run.tsvd_status == "converged"
+        assert converged.any() and np.all(np.isfinite(np.asarray(run.tsvd.max_position_error)[converged]))
         assert np.asarray(run.before.max_position_error).shape == (TRIALS,)
     # Common random numbers: the same key, the same machines, whatever the plan.
     np.testing.assert_array_equal(shared.before.max_position_error, per_trial.before.max_position_error)
