@@ -28,3 +28,22 @@ def array_namespace(*trees):
     """``jax.numpy`` where any leaf of ``trees`` is traced, else ``numpy``."""
     leaves = jax.tree_util.tree_leaves(trees)
     return jnp if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves) else np
+
+
+def row_blocks(rows: np.ndarray, size: int):
+    """``rows`` (N, ...) in consecutive blocks of ``size`` rows (the last one shorter)."""
+    for start in range(0, rows.shape[0], size):
+        yield rows[start:start + size]
+
+
+def map_in_chunks(fn, blocks, size: int):
+    """For each host block (n <= ``size`` rows) of ``blocks``, ``fn`` of it padded to exactly
+    ``size`` rows (its last row repeated), so that one compiled program of ``size`` rows serves
+    every block; yields the outputs (a tuple of arrays with the rows first) on the host, cut
+    back to the block's n rows."""
+    for block in blocks:
+        n = block.shape[0]
+        if n < size:
+            block = np.concatenate([block, np.repeat(block[-1:], size - n, axis=0)])
+        outputs = jax.device_get(fn(jax.device_put(np.ascontiguousarray(block))))
+        yield tuple(np.asarray(out)[:n] for out in jax.tree_util.tree_leaves(outputs))

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._arrays import device_array
+from ._arrays import device_array, map_in_chunks, row_blocks
 from ._errors import JaxcalInputError
 from ._evaluation import pose_errors
 from ._kinematics import forward_kinematics, inverse_kinematics
@@ -114,15 +114,31 @@ def compensation_table(manipulator: AbstractManipulator, params: AbstractParamet
     """
     sizes = _grid_sizes(manipulator, points_per_axis)
     nodes = int(np.prod(sizes, dtype=object))
-    # Two inverse kinematics per node, and as many cell midpoints for its interpolation error.
-    check_memory(3 * kinematics_bytes(manipulator, nodes),
+    check_memory(table_bytes(manipulator, nodes),
                  f"a compensation table of {nodes} nodes of {manipulator.name} (and its interpolation error)",
                  "fewer points per axis (--grid)")
     bounds = np.asarray(manipulator.output_range, dtype=np.float64)  # the grid on the host
     axes = tuple(np.linspace(lo, hi, g) for (lo, hi), g in zip(bounds, sizes))
     tasks = np.stack([m.ravel() for m in np.meshgrid(*axes, indexing="ij")], axis=-1)
-    actuators, corrections, reachable = _table_commands(manipulator, params, device_array(tasks))
-    return CompensationTable(tuple(device_array(a) for a in axes), device_array(tasks), actuators, corrections, reachable)
+    chunk = min(TABLE_CHUNK, nodes)  # one program of ``chunk`` nodes, whatever the grid
+    pieces = list(map_in_chunks(lambda t: _table_commands(manipulator, params, t), row_blocks(tasks, chunk), chunk))
+    actuators, corrections, reachable = (np.concatenate(p) for p in zip(*pieces))
+    return CompensationTable(tuple(device_array(a) for a in axes), device_array(tasks), device_array(actuators),
+                             device_array(corrections), device_array(reachable))
+
+
+#: Nodes (or cell midpoints) per compiled call of :func:`compensation_table` and
+#: :func:`interpolation_error`.
+TABLE_CHUNK = 32768
+
+
+def table_bytes(manipulator, nodes: int) -> float:
+    """Estimated bytes of a table of ``nodes`` nodes and its interpolation error: one chunk's
+    kinematics, and the table's own arrays (nodes, commands, corrections; host and device
+    copies), with as many midpoints."""
+    chunk = min(TABLE_CHUNK, nodes)
+    per_node = 8 * (len(manipulator.task_components) + 2 * manipulator.n_actuators + 1)
+    return 3 * kinematics_bytes(manipulator, chunk) + 4.0 * nodes * per_node
 
 
 @program
@@ -182,11 +198,11 @@ def interpolation_error(
         tool_point = tool_point_of(manipulator)
     centres = [(a[:-1] + a[1:]) / 2 for a in (np.asarray(a) for a in table.axes)]
     midpoints = np.stack([m.ravel() for m in np.meshgrid(*centres, indexing="ij")], axis=-1)
-    position, orientation, tilt, command, ok = (
-        np.asarray(a) for a in _midpoint_errors(
-            manipulator, params, table, values, device_array(tool_point, jnp.float64), device_array(midpoints)
-        )
-    )
+    tool_point = device_array(tool_point, jnp.float64)
+    chunk = min(TABLE_CHUNK, midpoints.shape[0])
+    pieces = list(map_in_chunks(lambda m: _midpoint_errors(manipulator, params, table, values, tool_point, m),
+                                row_blocks(midpoints, chunk), chunk))
+    position, orientation, tilt, command, ok = (np.concatenate(p) for p in zip(*pieces))
     keep = ok
     count = int(keep.sum())
 

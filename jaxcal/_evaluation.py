@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._arrays import array_namespace
+from ._arrays import array_namespace, map_in_chunks
 from ._kinematics import forward_kinematics, inverse_kinematics, task_coordinates, tool_pose
 from ._manipulator import AbstractManipulator, tool_point_of
 from ._parameters import AbstractParameters
@@ -257,27 +257,26 @@ def grid_output_error_statistics(
     each chunk with the targets done so far."""
     total = int(points_per_axis) ** len(manipulator.output_range)
     chunk = max(1, min(int(chunk), total))
-    maxima = np.zeros(4)
-    sums = np.zeros(4)
-    count = 0
+    blocks = (grid_targets(manipulator, points_per_axis, start, min(start + chunk, total))
+              for start in range(0, total, chunk))
+
+    def errors_of(targets):
+        e = output_errors(manipulator, model_params, true_params, targets)
+        return e.position_error, e.orientation_error, e.tilt_error, e.spin_error, e.ok, e.task_error
+
+    maxima, sums = np.zeros(4), np.zeros(4)
     task = np.zeros(len(manipulator.output_range))
-    for start in range(0, total, chunk):
-        stop = min(start + chunk, total)
-        targets = grid_targets(manipulator, points_per_axis, start, stop)
-        if stop - start < chunk:  # the same program for the last chunk
-            targets = np.concatenate([targets, np.repeat(targets[-1:], chunk - (stop - start), axis=0)])
-        errors = jax.device_get(output_errors(manipulator, model_params, true_params, jax.device_put(targets)))
-        valid = slice(0, stop - start)
-        ok = np.asarray(errors.ok)[valid]
-        values = np.stack([np.asarray(e)[valid][ok] for e in
-                           (errors.position_error, errors.orientation_error, errors.tilt_error, errors.spin_error)])
+    count = done = 0
+    for *errors, ok, task_error in map_in_chunks(errors_of, blocks, chunk):
+        values = np.stack([e[ok] for e in errors])
         if ok.any():
             maxima = np.maximum(maxima, values.max(axis=1))
             sums += values.sum(axis=1)
-            task = np.maximum(task, np.abs(np.asarray(errors.task_error)[valid][ok]).max(axis=0))
+            task = np.maximum(task, np.abs(task_error[ok]).max(axis=0))
         count += int(ok.sum())
+        done += ok.shape[0]
         if progress is not None:
-            progress(stop, total)
+            progress(done, total)
     if count:
         means = sums / count
     else:

@@ -211,9 +211,10 @@ def discard_partial_output() -> None:
 
 
 def write_atomic(path: str, content, force: bool = False) -> None:
-    """Write ``content`` (str, as UTF-8, or bytes) to ``path`` through a temporary file and a
-    rename (see the module docstring for modes). Refuses to replace an existing file unless
-    ``force``; raises :class:`jaxcal.JaxcalInputError` for a path that cannot be written."""
+    """Write ``content`` (str, as UTF-8, or bytes, or an iterable of str written one after the
+    other: a large file streamed) to ``path`` through a temporary file and a rename (see the
+    module docstring for modes). Refuses to replace an existing file unless ``force``; raises
+    :class:`jaxcal.JaxcalInputError` for a path that cannot be written."""
     path = os.fspath(path)
     check_output_path(path, force)
     mode = stat.S_IMODE(os.stat(path).st_mode) if os.path.exists(path) else 0o666 & ~_umask()
@@ -224,9 +225,13 @@ def write_atomic(path: str, content, force: bool = False) -> None:
         raise JaxcalInputError(f"cannot write {path}: {error.strerror}") from None
     _PARTIAL_OUTPUT.add(temporary)
     try:
-        data = content.encode("utf-8") if isinstance(content, str) else bytes(content)
+        if isinstance(content, (str, bytes, bytearray)):
+            pieces = [content]
+        else:
+            pieces = content
         with os.fdopen(handle, "wb") as stream:
-            stream.write(data)
+            for piece in pieces:
+                stream.write(piece.encode("utf-8") if isinstance(piece, str) else bytes(piece))
             os.fchmod(stream.fileno(), mode)
         os.replace(temporary, path)
     except OSError as error:  # a full disk, a file system gone read-only, ...
@@ -898,12 +903,17 @@ def commands_csv(manipulator, targets, inverse, in_output_range, sources: dict, 
     return out.getvalue()
 
 
-def table_csv(manipulator, table, errors: dict, sources: dict) -> str:
-    """Text of a ``jaxcal export`` compensation table: one row per grid node, the task
-    coordinates (SI), the calibrated model's commands and their corrections (commands minus the
-    nominal model's; both empty where not reachable, flagged ``in_workspace=0``); the grid and
-    its interpolation errors (``errors``: {"actuators" | "corrections": InterpolationError}) in
-    the header."""
+#: Rows of a compensation table per piece of :func:`table_csv_pieces`.
+TABLE_ROWS_PER_PIECE = 4096
+
+
+def table_csv_pieces(manipulator, table, errors: dict, sources: dict):
+    """The text of a ``jaxcal export`` compensation table, in pieces (the header, then blocks
+    of rows) for :func:`write_atomic` to stream, so that the whole text is never held: one row
+    per grid node, the task coordinates (SI), the calibrated model's commands and their
+    corrections (commands minus the nominal model's; both empty where not reachable, flagged
+    ``in_workspace=0``); the grid and its interpolation errors (``errors``: {"actuators" |
+    "corrections": InterpolationError}) in the header."""
     out = io.StringIO()
     out.write("# jaxcal compensation table (SI units: m, rad): commands at a regular grid of the output range\n")
     out.write(f"# model: {manipulator.name}\n")
@@ -921,15 +931,18 @@ def table_csv(manipulator, table, errors: dict, sources: dict) -> str:
     header += [f"{n}[m]" for n in manipulator.actuator_names]
     header += [f"correction_{n}[m]" for n in manipulator.actuator_names] + ["in_workspace"]
     out.write(",".join(header) + "\n")
+    yield out.getvalue()
     reachable, tasks, actuators, corrections = (
         np.asarray(a) for a in (table.reachable, table.tasks, table.actuators, table.corrections)
     )
-    for k in range(tasks.shape[0]):
-        cells = [repr(float(v)) for v in tasks[k]]
-        for values in (actuators[k], corrections[k]):
-            cells += [repr(float(v)) if np.isfinite(v) else "" for v in values] if reachable[k] else [""] * len(values)
-        out.write(",".join(cells + [str(int(reachable[k]))]) + "\n")
-    return out.getvalue()
+    for start in range(0, tasks.shape[0], TABLE_ROWS_PER_PIECE):
+        out = io.StringIO()
+        for k in range(start, min(start + TABLE_ROWS_PER_PIECE, tasks.shape[0])):
+            cells = [repr(float(v)) for v in tasks[k]]
+            for values in (actuators[k], corrections[k]):
+                cells += [repr(float(v)) if np.isfinite(v) else "" for v in values] if reachable[k] else [""] * len(values)
+            out.write(",".join(cells + [str(int(reachable[k]))]) + "\n")
+        yield out.getvalue()
 
 
 def _floats(values) -> list:

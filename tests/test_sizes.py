@@ -105,3 +105,21 @@ def test_evaluate_over_a_grid_larger_than_a_chunk_says_how_far_it_is(capsys, mon
     for when in ("before", "after"):
         for key in ("max_position_error_m", "mean_position_error_m", "max_tilt_error_rad", "targets"):
             assert chunked[when][key] == pytest.approx(whole[when][key], rel=1e-12), (when, key)
+
+
+def test_a_table_in_chunks_equals_the_table_in_one_call(monkeypatch):
+    import jax
+
+    import jaxcal._compensation_table as tables
+
+    robot = jaxcal.get_model("3prs")
+    params = perturbed_parameters(robot.nominal_parameters(), jax.random.PRNGKey(6))
+    whole = jaxcal.compensation_table(robot, params, 4)
+    whole_error = jaxcal.interpolation_error(robot, params, whole)
+    monkeypatch.setattr(tables, "TABLE_CHUNK", 10)  # 64 nodes and 27 midpoints: 7 and 3 chunks
+    chunked = jaxcal.compensation_table(robot, params, 4)
+    for name in ("tasks", "actuators", "corrections", "reachable"):
+        np.testing.assert_allclose(np.asarray(getattr(chunked, name), float), np.asarray(getattr(whole, name), float),
+                                   rtol=1e-13, atol=0, err_msg=name)
+    chunked_error = jaxcal.interpolation_error(robot, params, chunked)
+    assert chunked_error.as_dict() == pytest.approx(whole_error.as_dict(), rel=1e-12)

@@ -490,7 +490,7 @@ def export(args) -> None:
     import numpy as np
 
     import jaxcal
-    from .._io import check_output_path, parse_floats, table_csv, write_atomic
+    from .._io import check_output_path, parse_floats, table_csv_pieces, write_atomic
 
     manipulator = model(args)
     check_output_path(args.out, args.force)
@@ -505,8 +505,7 @@ def export(args) -> None:
         raise ComputationFailed(f"no node of the grid is in the workspace of the calibrated model; {args.out} was not written")
     errors = {values: jaxcal.interpolation_error(manipulator, params, table, values)
               for values in ("actuators", "corrections")}
-    text = table_csv(manipulator, table, errors, {"parameters": args.params})
-    write_atomic(args.out, text, args.force)
+    write_atomic(args.out, table_csv_pieces(manipulator, table, errors, {"parameters": args.params}), args.force)
     nodes = int(table.tasks.shape[0])
     payload = {
         "model": manipulator.name,
