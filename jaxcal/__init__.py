@@ -6,6 +6,8 @@ JAX to float64 and sets the thread settings jaxcal's benchmarks justified). ``do
 lists every public name.
 """
 
+import importlib.metadata as _metadata
+
 from . import measurements, models
 from ._batch import concatenate_problems, identify_batch, problem_batch, repeat_problem, stack_problems, sweep
 from ._calibration import CalibrationResult, calibrate, unseen_directions
@@ -89,7 +91,10 @@ from ._solvers import AbstractSolver, LeastSquares, LinearStep, Ridge, StackedSo
 from ._uncertainty import Correlation, ParameterUncertainty, parameter_uncertainty
 from .models import MODELS, Hexapod, SolarTracker, ThreePRS, get_model
 
-__version__ = "0.2.0"
+try:  # one version, pyproject.toml's, as installed
+    __version__ = _metadata.version("jaxcal")
+except _metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "unknown"
 
 __all__ = [
     "ANGLE_ERROR",

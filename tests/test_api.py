@@ -142,3 +142,12 @@ def test_files_written_by_a_command_under_umask_077_are_private(tmp_path):
     assert done.returncode == 0, done.stderr
     for name in ("m.csv", "t.json"):
         assert stat.S_IMODE(os.stat(tmp_path / name).st_mode) == 0o600
+
+
+def test_the_version_is_the_packages_one():
+    import importlib.metadata
+    import re
+
+    with open(os.path.join(ROOT, "pyproject.toml")) as handle:  # tomllib is Python 3.11+
+        declared = re.search(r'^version = "([^"]+)"$', handle.read(), re.MULTILINE).group(1)
+    assert jaxcal.__version__ == importlib.metadata.version("jaxcal") == declared
