@@ -123,3 +123,23 @@ def test_a_table_in_chunks_equals_the_table_in_one_call(monkeypatch):
                                    rtol=1e-13, atol=0, err_msg=name)
     chunked_error = jaxcal.interpolation_error(robot, params, chunked)
     assert chunked_error.as_dict() == pytest.approx(whole_error.as_dict(), rel=1e-12)
+
+
+def test_a_monte_carlo_too_large_is_refused_before_it_starts(monkeypatch):
+    from jaxcal.study import StudySettings, monte_carlo, trial_keys
+
+    monkeypatch.setenv("JAXCAL_MEMORY_LIMIT", "1GB")
+    robot = jaxcal.get_model("3prs")
+    settings = StudySettings(n_poses=5000, trials=64)
+    with pytest.raises(jaxcal.JaxcalInputError, match=r"a Monte Carlo of 64 realisations of 3prs \(6-DOF, 5000 poses\) "
+                                                      r"would need about .* more than the 1 GB"):
+        monte_carlo(robot, 6, settings, trial_keys(settings.seed, robot.name, 64), jaxcal.task_grid(robot, 3))
+
+
+def test_the_gradient_steps_count_in_a_plans_estimate(monkeypatch):
+    from jaxcal import design
+
+    monkeypatch.setenv("JAXCAL_MEMORY_LIMIT", "100MB")
+    problem = design.design_problem(jaxcal.get_model("3prs"), dof=6, points_per_axis=3)
+    with pytest.raises(jaxcal.JaxcalInputError, match="plans of 300 poses of 3prs and their gradient would need"):
+        design.optimise_plan(problem, 300, steps=10, starts=2, key=__import__("jax").random.PRNGKey(0))

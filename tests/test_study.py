@@ -144,6 +144,7 @@ def test_notebook_runs(tmp_path, monkeypatch):
         ("models", (), "models must be a non-empty tuple of model names"),
         ("evaluation_points", (("3prs", 1),), r"evaluation_points must be a tuple of \(model name, points per axis >= 2\)"),
         ("seed", "2016", "seed must be an integer"),
+        ("seed", -1, "seed must be an integer >= 0"),
     ],
 )
 def test_study_settings_refuse_a_bad_field_by_name(field, value, message):

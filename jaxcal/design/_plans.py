@@ -55,6 +55,8 @@ from ._selection import exchange_plan
 from .._programs import program
 from .._sizes import check_memory, jacobian_bytes
 
+#: The gradient program's memory over its plans' rows (measured 2.2 on the 3-PRS), with a margin.
+GRADIENT_MEMORY_FACTOR = 4
 #: Weight of the squared stroke violation (m^2) in the loss.
 STROKE_PENALTY = 1e6
 #: Default step size of Adam, a fraction of the output range, at the start of the cosine decay.
@@ -265,15 +267,18 @@ def optimise_plan(
             "stroke_margin, min_separation and visible constrain the exchange plan, which the gradient steps "
             "cannot keep: give steps=0 with them"
         )
-    # The rows of every starting plan (the exchange plan's and the random ones) at once; the
-    # gradient program's own temporaries come on top.
+    # The rows of every starting plan (the exchange plan's and the random ones) at once, and
+    # with steps the gradient program's (XLA's analysis: 62 kB per pose and plan on the 3-PRS,
+    # 6-DOF, 33 parameters, 2.2 times its rows' estimate).
     if start_tasks is None:
         plans = (1 if exchange else 0) + _check_count("starts", starts, 0 if exchange else 1)
     else:
         plans = int(np.shape(start_tasks)[0]) if np.ndim(start_tasks) == 3 else 1
-    check_memory(plans * jacobian_bytes(problem.manipulator, n_poses, problem.measurement.dof, len(problem.identified)),
-                 f"{plans} plans of {n_poses} poses of {problem.manipulator.name}",
-                 "lower n_poses (--poses) or starts (--starts)")
+    rows = plans * jacobian_bytes(problem.manipulator, n_poses, problem.measurement.dof, len(problem.identified))
+    check_memory(rows * (GRADIENT_MEMORY_FACTOR if steps else 1),
+                 f"{plans} plans of {n_poses} poses of {problem.manipulator.name}"
+                 + (" and their gradient" if steps else ""),
+                 "lower n_poses (--poses) or starts (--starts)" + (" or steps (--steps 0)" if steps else ""))
     include = np.zeros((0, n_task)) if include is None else np.asarray(include, dtype=np.float64).reshape(-1, n_task)
     fixed = include.shape[0]
     if start_tasks is None:

@@ -32,6 +32,7 @@ from .._solvers import LeastSquares, TruncatedSVD, stack_solvers
 from .._stages import second_stage_batch
 from ._cases import realisation, study_measurement
 from .._programs import program
+from .._sizes import check_memory, jacobian_bytes, kinematics_bytes
 
 
 def _pad(keys):
@@ -130,6 +131,12 @@ def monte_carlo(manipulator, dof: int, settings, keys, targets, methods=tuple(ME
     measurement = study_measurement(manipulator, dof, settings)
     trials = int(keys.shape[0])
     identified = resolve_identified(manipulator, measurement, "complete")
+    # Every realisation at once: its Jacobians (identification and its copy in the sweeps),
+    # and the kinematics at the targets before and after each method.
+    per_trial = (2 * jacobian_bytes(manipulator, settings.n_poses, dof, len(identified))
+                 + (len(methods) + 1) * kinematics_bytes(manipulator, int(np.shape(targets)[0])))
+    check_memory(trials * per_trial, f"a Monte Carlo of {trials} realisations of {manipulator.name} ({dof}-DOF, "
+                 f"{settings.n_poses} poses)", "fewer trials (--trials) or poses (StudySettings.n_poses)")
     second = resolve_second_stage(manipulator, measurement, "complete")
     keys = _pad(keys)
     count = keys.shape[0]

@@ -81,8 +81,8 @@ class StudySettings:
         for name, lowest in (("n_poses", 1), ("ridge_grid_size", 1), ("trials", 0), ("range_trials", 0),
                              ("max_iterations", 1), ("chunk_size", 1)):
             integer(name, lowest)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, numbers.Integral):
-            raise JaxcalInputError(f"StudySettings.seed must be an integer, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, numbers.Integral) or self.seed < 0:
+            raise JaxcalInputError(f"StudySettings.seed must be an integer >= 0, got {self.seed!r}")
         for name, positive in (("length_error", False), ("angle_error", False), ("position_std", True),
                                ("orientation_std", True)):
             number(name, positive)
