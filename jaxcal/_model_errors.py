@@ -88,6 +88,17 @@ def describe_model_error(error: BaseException, files) -> str | None:
     return f"{frame.name} ({where}) raised {one_line(error)}"
 
 
+def user_traceback(error: BaseException, files) -> str:
+    """The frames of ``error``'s traceback (and of the errors it was raised from) that lie in
+    ``files``, as Python prints a traceback: the user's own code, none of jaxcal's or JAX's;
+    empty when there are none."""
+    files = frozenset(files)
+    frames = [frame for frame in _frames(error) if os.path.abspath(frame.filename) in files]
+    if not frames:
+        return ""
+    return "Traceback of your code (most recent call last):\n" + "".join(traceback.format_list(frames))
+
+
 @contextlib.contextmanager
 def own_errors_named(owner, contract_error: type, label: str):
     """An exception raised in the code of ``owner`` (a user's model or instrument) becomes a

@@ -178,8 +178,17 @@ def test_an_error_in_a_models_own_code_is_named_as_the_models(tmp_path, capsys, 
     code = main(["fk", "--model", f"{path}:{cls}", "--q", "0.1,0.1,0.1"])
     _, err = capsys.readouterr()
     assert code == 2, err
-    assert err.startswith(f"jaxcal fk: error: model '{path}:{cls}': {message}")
-    assert "Traceback" not in err and "bug in jaxcal" not in err and err.count("\n") == 1
+    *frames, last = err.strip().splitlines()
+    assert last.startswith(f"jaxcal fk: error: model '{path}:{cls}': {message}")
+    assert "bug in jaxcal" not in err
+    # Before it, the traceback of the user's own code where it raised there, and nothing else.
+    if cls == "WrongShape":  # raised inside jaxcal: no frame of theirs to show
+        assert frames == []
+    else:
+        assert frames[0] == "Traceback of your code (most recent call last):"
+        files = [line for line in frames[1:] if line.startswith("  File ")]
+        assert files and all(line.startswith(f'  File "{path}", line ') for line in files), frames
+        assert all(line.startswith("    ") for line in frames[1:] if line not in files)  # their source lines
 
 
 def test_a_model_file_that_exits_at_import_is_refused(tmp_path, capsys):

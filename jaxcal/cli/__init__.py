@@ -32,7 +32,7 @@ import traceback
 import warnings
 
 from .._errors import JaxcalError, JaxcalInputError
-from .._model_errors import describe_model_error, loaded_model_files
+from .._model_errors import describe_model_error, loaded_model_files, user_traceback
 from . import _calibration_commands, _design_commands, _model_commands, _study_commands
 from ._common import MEASUREMENT_HELP, ComputationFailed, seed_option
 
@@ -383,8 +383,10 @@ def main(argv=None) -> int:
             pass
         return EXIT_BROKEN_PIPE
     except Exception as error:  # noqa: BLE001 - a bug: shown, with the line asking to report it
-        message = describe_model_error(error, _user_model_files(args)) or _broken_user_model(args)
+        files = _user_model_files(args)
+        message = describe_model_error(error, files) or _broken_user_model(args)
         if message is not None:  # the user's model is broken: theirs to fix, not a bug of jaxcal's
+            sys.stderr.write(user_traceback(error, files))  # their frames only: what they need
             print(f"jaxcal {args.command}: error: model {args.model!r}: {message}", file=sys.stderr)
             return EXIT_BAD_INPUT
         traceback.print_exc()
