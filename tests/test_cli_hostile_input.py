@@ -101,7 +101,7 @@ def test_ctrl_c_while_jaxcal_imports_is_one_line_and_130(capsys, monkeypatch):
     import jaxcal_command
 
     (entry,) = importlib.metadata.entry_points(group="console_scripts", name="jaxcal")
-    assert entry.value == "jaxcal_command:main"
+    assert entry.value == "jaxcal_command:command"
     real_import = builtins.__import__
 
     def interrupted(name, *args, **kwargs):
@@ -121,7 +121,7 @@ def test_a_real_sigint_while_jax_imports():
     # The installed command's two lines, with SIGINT as a terminal's process gets it (a test
     # runner started in the background ignores it).
     script = ("import signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
-              "from jaxcal_command import main; sys.exit(main(['models']))")
+              "sys.argv[1:] = ['models']; from jaxcal_command import command; sys.exit(command())")
     process = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(0.3)
     process.send_signal(signal.SIGINT)
