@@ -53,7 +53,8 @@ def test_optimise_structure_refuses_bad_arguments_by_name():
     problem = design.design_problem(robot, dof=5, points_per_axis=3)
     tasks = np.zeros((10, 3))
     for kwargs, message in (({"move_plan": "yes"}, "move_plan must be True or False"),
-                            ({"steps": -1}, "steps must be a whole number >= 0"),
+                            ({"steps": -1}, r"steps must be a whole number in \[0, 100000\]"),
+                            ({"steps": 10**6}, r"steps must be a whole number in \[0, 100000\]"),
                             ({"learning_rate": 0.0}, "learning_rate must be a positive number")):
         with pytest.raises(jaxcal.JaxcalInputError, match=message):
             design.optimise_structure(problem, tasks, **kwargs)

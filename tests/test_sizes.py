@@ -143,3 +143,37 @@ def test_the_gradient_steps_count_in_a_plans_estimate(monkeypatch):
     problem = design.design_problem(jaxcal.get_model("3prs"), dof=6, points_per_axis=3)
     with pytest.raises(jaxcal.JaxcalInputError, match="plans of 300 poses of 3prs and their gradient would need"):
         design.optimise_plan(problem, 300, steps=10, starts=2, key=__import__("jax").random.PRNGKey(0))
+
+
+@pytest.mark.parametrize("argv", [
+    ["reproduce", "--trials", "100000000000000000000"],
+    ["design", "poses", "--model", "3prs", "--poses", "22", "--steps", "100000000000000000000", "--out", "p.csv"],
+    ["calibrate", "m.csv", "--model", "3prs", "--max-iterations", "100000000000000000000", "--out", "r.json"],
+    ["evaluate", "--model", "3prs", "--params", "r.json", "--truth", "t.json", "--points-per-axis", "-99999999999"],
+])
+def test_a_count_beyond_32_bits_is_refused_by_argparse(capsys, argv):
+    from jaxcal.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "must be a whole number of at most 2147483647, got" in last and "Traceback" not in last
+
+
+def test_counts_that_would_run_for_days_are_refused(capsys, monkeypatch, tmp_path):
+    from jaxcal import design
+
+    problem = design.design_problem(jaxcal.get_model("3prs"), dof=6, points_per_axis=3)
+    with pytest.raises(jaxcal.JaxcalInputError, match="steps must be at most 100000"):
+        design.optimise_plan(problem, 22, steps=100001, starts=0)
+    truth = tmp_path / "t.json"
+    robot = jaxcal.get_model("3prs")
+    jaxcal.write_parameters(str(truth), robot, robot.nominal_parameters())
+    code, out, err = run_cli(capsys, "evaluate", "--model", "3prs", "--params", truth, "--truth", truth,
+                             "--points-per-axis", 100000)
+    assert code == 2 and "--points-per-axis 100000 gives 1e+15 targets, more than the 1e+09" in err
+    monkeypatch.setenv("JAXCAL_MEMORY_LIMIT", "8GB")
+    code, out, err = run_cli(capsys, "reproduce", "--trials", 2000000000, "--out", tmp_path / "study")
+    assert code == 2 and "a Monte Carlo of 2000000000 realisations of 3prs (6-DOF, 50 poses) would need" in err
+    assert not (tmp_path / "study").exists()

@@ -34,7 +34,7 @@ import warnings
 from .._errors import JaxcalError, JaxcalInputError
 from .._model_errors import describe_model_error, loaded_model_files, user_traceback
 from . import _calibration_commands, _design_commands, _model_commands, _study_commands
-from ._common import MEASUREMENT_HELP, ComputationFailed, seed_option
+from ._common import MEASUREMENT_HELP, ComputationFailed, count_option, seed_option
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 70, 130, 141
 
@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("identifiability", "numerical rank and base parameter set of the complete model")
     model_option(p)
     p.add_argument("--dof", type=int, choices=(6, 5, 3), help="measured DOF (6)")
-    p.add_argument("--poses", type=int, default=50, help="number of random poses (50)")
+    p.add_argument("--poses", type=count_option, default=50, help="number of random poses (50)")
     p.add_argument("--seed", type=seed_option, default=0, help="PRNG seed for the poses (0)")
     p.add_argument("--rtol", type=float, default=1e-8, help="relative singular-value tolerance (1e-8)")
     p.add_argument("--measurement", help=MEASUREMENT_HELP + " (instead of --dof): its unknowns identified with the geometry")
@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("simulate", "simulate measurements of a real machine (nominal + random errors)")
     model_option(p)
     p.add_argument("--dof", type=int, choices=(6, 5, 3), help="measured DOF (6, or the plan's)")
-    p.add_argument("--poses", type=int, help="number of random poses (50)")
+    p.add_argument("--poses", type=count_option, help="number of random poses (50)")
     p.add_argument("--plan", help="plan CSV of jaxcal design poses: measure at its poses instead")
     p.add_argument("--seed", type=seed_option, default=0, help="PRNG seed (0)")
     p.add_argument("--out", required=True, help="measurement CSV to write")
@@ -121,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--position-std", type=float, help="measurement noise std, m (5e-6)")
     p.add_argument("--orientation-std", type=float, help="measurement noise std, rad (2e-5)")
     frame_options(p, "simulate")
-    p.add_argument("--blunders", type=int, default=0,
+    p.add_argument("--blunders", type=count_option, default=0,
                    help="rows whose measured position jumps by --blunder-size in a random direction (0)")
     p.add_argument("--blunder-size", type=float, default=1e-3, help="size of a blunder, m (1e-3)")
     p.add_argument("--measurement", help=MEASUREMENT_HELP + "; written in the file's '# measurement:' line, its "
@@ -151,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--prior", help="JSON of parameter tolerances (std), a prior towards the nominal (MAP; "
                    "use with --method ls): {\"default\": {\"m\": \"0.1 mm\", \"rad\": \"1 mrad\"}, "
                    "\"kinds\": {...}, \"parameters\": {...}}")
-    p.add_argument("--max-iterations", type=int,
+    p.add_argument("--max-iterations", type=count_option,
                    help=f"({DEFAULT_MAX_ITERATIONS}; with --robust {ROBUST_MAX_ITERATIONS})")
     p.add_argument("--measurement", help=MEASUREMENT_HELP + "; for a file without a '# measurement:' line (one "
                    "that has it must agree)")
@@ -167,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--measurements", metavar="HELD.csv",
                    help="instead of --truth: a measurement file the calibration did not use (held-out poses), "
                    "whose residuals before and after calibration are reported")
-    p.add_argument("--points-per-axis", type=int, default=7, help="target grid size per axis (7)")
+    p.add_argument("--points-per-axis", type=count_option, default=7, help="target grid size per axis (7)")
     p.add_argument("--align", action="store_true",
                    help="also the errors after the best rigid motion of the achieved onto the target tool points "
                    "(what a part set-up leaves); the measure for a result from instrument-frame data")
@@ -191,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("reproduce", "reproduce the reference study: tables, figures and report.md")
     p.add_argument("--out", default="reproduction", help="output directory (reproduction)")
     p.add_argument("--quick", action="store_true", help="a small run (tests, a first look)")
-    p.add_argument("--trials", type=int, default=None,
+    p.add_argument("--trials", type=count_option, default=None,
                    help="realisations the findings are judged over (24; --quick: 8; 0: none)")
     p.add_argument("--model", action="append",
                    help="a model to study, built-in or path/to/robot.py:ClassName or package.module:ClassName "

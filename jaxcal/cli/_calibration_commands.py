@@ -14,6 +14,10 @@ from .._sizes import check_memory, kinematics_bytes
 from ._common import Progress, ComputationFailed, describe, emit, error_line, instrument, model, task_error_line
 
 
+#: The most targets ``jaxcal evaluate`` takes: its chunks keep the memory bounded, not the time.
+MAX_EVALUATION_TARGETS = 10**9
+
+
 def check_simulation_options(args) -> None:
     """The checks every ``jaxcal simulate`` makes before computing: error sizes ``>= 0`` (the
     noise stds, ``> 0``, are checked by ``main`` for every command), two distinct output files,
@@ -359,6 +363,11 @@ def evaluate(args) -> None:
         return _evaluate_held_out(args, manipulator, identified)
     true = jaxcal.read_parameters(args.truth, manipulator)
     count = args.points_per_axis ** len(manipulator.output_range)
+    if count > MAX_EVALUATION_TARGETS:  # computed in chunks, but for hours on end
+        raise JaxcalInputError(
+            f"--points-per-axis {args.points_per_axis} gives {count:.3g} targets, more than the "
+            f"{MAX_EVALUATION_TARGETS:.0e} jaxcal evaluates (10-25 us a target on a 2-core machine: hours); "
+            "lower --points-per-axis")
     chunk = min(GRID_CHUNK, count)
     check_memory(kinematics_bytes(manipulator, count if args.align else chunk),
                  f"evaluating {count} targets of {manipulator.name}" + (" with --align (all at once)" if args.align else ""),

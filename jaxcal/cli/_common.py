@@ -100,6 +100,24 @@ def describe(measurement) -> str:
     return f"{type(measurement).__name__}: {', '.join(measurement.component_names)}"
 
 
+#: The largest count an option takes (poses, steps, starts, trials, iterations, grid points):
+#: what a 32-bit loop counter or array dimension can hold.
+MAX_COUNT = 2**31 - 1
+
+
+def count_option(text: str) -> int:
+    """argparse type of a count (``--poses``, ``--steps``, ...): a whole number of at most
+    :data:`MAX_COUNT` (each command checks its own lower bound), else argparse's one-line error
+    and exit status 2, never an ``OverflowError`` deep inside."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if abs(value) > MAX_COUNT:
+        raise argparse.ArgumentTypeError(f"must be a whole number of at most {MAX_COUNT}, got {text!r}")
+    return value
+
+
 def seed_option(text: str) -> int:
     """argparse type of ``--seed``: any non-negative integer (keys from seeds of any size:
     :mod:`jaxcal._seeds`), else argparse's one-line error and exit status 2."""

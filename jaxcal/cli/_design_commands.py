@@ -9,6 +9,7 @@ from .._seeds import key_from_seed
 from .._simulation import keys_from_seed
 from ._common import (
     MEASUREMENT_HELP, ComputationFailed, describe, emit, instrument, instrumented, model, refuse_with_instrument, seed_option,
+    count_option,
 )
 
 #: Plan sizes of the random plans the Monte Carlo of ``--validate`` compares with, as
@@ -34,22 +35,22 @@ def add_parsers(command, model_option) -> None:
     poses.add_argument("--dof", type=int, choices=(6, 5, 3), help="measured DOF (6)")
     poses.add_argument("--measurement", help=MEASUREMENT_HELP + " (instead of --dof; not a contact, whose poses are "
                        "wherever the machine touches): the plan for its readings, its unknowns identified with the geometry")
-    poses.add_argument("--poses", type=int, required=True, help="N, poses in the plan")
+    poses.add_argument("--poses", type=count_option, required=True, help="N, poses in the plan")
     poses.add_argument("--criterion", default="d", help=f"one of {', '.join(CRITERIA)} (d)")
-    poses.add_argument("--steps", type=int, default=0,
+    poses.add_argument("--steps", type=count_option, default=0,
                        help="gradient steps from the exchange plan and the random plans (0: the exchange plan)")
-    poses.add_argument("--starts", type=int, default=8, help="random plans K, compared with and started from (8)")
+    poses.add_argument("--starts", type=count_option, default=8, help="random plans K, compared with and started from (8)")
     poses.add_argument("--seed", type=seed_option, default=0, help="PRNG seed of the starts and the Monte Carlo (0)")
     poses.add_argument("--include", metavar="PLAN.csv",
                        help="poses the plan must contain (home, fixtures): a plan file's task coordinates")
     _constraint_options(poses)
-    poses.add_argument("--holdout", type=int, default=0, metavar="H",
+    poses.add_argument("--holdout", type=count_option, default=0, metavar="H",
                        help="also choose H interior poses away from the plan, to measure for validation (0)")
     poses.add_argument("--holdout-out", metavar="HELD.csv", help="plan CSV of the held-out poses (with --holdout)")
     poses.add_argument("--predict", choices=("ls", "tsvd", "re", "map"), metavar="METHOD",
                        help="also predict the max position error after calibrating the plan with METHOD (ls, tsvd, "
                        "re at the expected-GCV parameter, map): median and p90 over simulated machines")
-    poses.add_argument("--validate", type=int, default=0, metavar="T",
+    poses.add_argument("--validate", type=count_option, default=0, metavar="T",
                        help="Monte Carlo of T >= 50 calibrations with the plan and with random plans (0: none)")
     poses.add_argument("--out", required=True, help="plan CSV to write")
     poses.add_argument("--force", action="store_true", help="overwrite an existing output file")
@@ -63,7 +64,7 @@ def add_parsers(command, model_option) -> None:
     following.add_argument("measurements", help="measurement CSV of the poses measured so far")
     following.add_argument("--json", action="store_true", help="print JSON on stdout")
     model_option(following)
-    following.add_argument("--poses", type=int, required=True, help="K, new poses to choose")
+    following.add_argument("--poses", type=count_option, required=True, help="K, new poses to choose")
     following.add_argument("--criterion", default="d", help=f"one of {', '.join(CRITERIA)} (d)")
     _constraint_options(following)
     following.add_argument("--out", required=True, help="plan CSV of the K new poses to write")
@@ -82,8 +83,8 @@ def add_parsers(command, model_option) -> None:
                       help="the max position error to reach, m (e.g. 8e-6)")
     size.add_argument("--method", choices=("ls", "tsvd", "re", "map"), default="tsvd",
                       help="the estimator calibrate will run (tsvd, at the expected-GCV rank)")
-    size.add_argument("--max-poses", type=int, help="the largest N tried (six times the fewest)")
-    size.add_argument("--random", type=int, default=8, help="random plans per N (8)")
+    size.add_argument("--max-poses", type=count_option, help="the largest N tried (six times the fewest)")
+    size.add_argument("--random", type=count_option, default=8, help="random plans per N (8)")
     size.add_argument("--seed", type=seed_option, default=0, help="PRNG seed of the random plans and the machines (0)")
     size.add_argument("--plot", metavar="PNG", help="also draw the curves into this PNG file")
     size.add_argument("--force", action="store_true", help="overwrite an existing --plot file")
@@ -97,14 +98,14 @@ def add_parsers(command, model_option) -> None:
     structure.add_argument("--json", action="store_true", help="print JSON on stdout")
     model_option(structure)
     structure.add_argument("--dof", type=int, choices=(6, 5, 3), default=5, help="measured DOF (5)")
-    structure.add_argument("--poses", type=int, default=20, help="N, poses in the plan (20)")
+    structure.add_argument("--poses", type=count_option, default=20, help="N, poses in the plan (20)")
     structure.add_argument("--criterion", default="error", help=f"the plan's criterion, one of {', '.join(CRITERIA)} (error)")
-    structure.add_argument("--plan-steps", type=int, default=100, help="plan optimiser steps (100)")
-    structure.add_argument("--steps", type=int, default=50, help="structure optimiser steps (50)")
+    structure.add_argument("--plan-steps", type=count_option, default=100, help="plan optimiser steps (100)")
+    structure.add_argument("--steps", type=count_option, default=50, help="structure optimiser steps (50)")
     structure.add_argument("--jointly", action="store_true",
                            help="optimise the plan's poses together with the dimensions (the plan moves with each "
                            "structure step), instead of holding the plan fixed")
-    structure.add_argument("--points-per-axis", type=int, default=4, help="targets per task axis (4)")
+    structure.add_argument("--points-per-axis", type=count_option, default=4, help="targets per task axis (4)")
     structure.add_argument("--seed", type=seed_option, default=0, help="PRNG seed of the plan's starts (0)")
 
 

@@ -55,6 +55,8 @@ from ._selection import exchange_plan
 from .._programs import program
 from .._sizes import check_memory, jacobian_bytes
 
+#: The most optimiser steps a design study takes (a scan of that length: hours at most).
+MAX_STEPS = 100_000
 #: The gradient program's memory over its plans' rows (measured 2.2 on the 3-PRS), with a margin.
 GRADIENT_MEMORY_FACTOR = 4
 #: Weight of the squared stroke violation (m^2) in the loss.
@@ -207,9 +209,12 @@ def _history_values(criterion, losses):
     return np.exp(-losses) if CRITERIA[criterion].higher_is_better else np.exp(losses)
 
 
-def _check_count(name, value, least):
+def _check_count(name, value, least, most=None):
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
         raise JaxcalInputError(f"{name} must be a whole number >= {least}, got {value!r}")
+    if most is not None and value > most:
+        raise JaxcalInputError(f"{name} must be at most {most} (each step runs the gradient program: milliseconds "
+                               f"to a second per step), got {value!r}")
     return int(value)
 
 
@@ -257,7 +262,7 @@ def optimise_plan(
     """
     check_criterion(criterion)
     n_poses = check_plan_size(problem, n_poses)
-    steps = _check_count("steps", steps, 0)
+    steps = _check_count("steps", steps, 0, MAX_STEPS)
     n_task = len(problem.manipulator.task_components)
     if not (isinstance(learning_rate, (int, float)) and not isinstance(learning_rate, bool) and learning_rate > 0):
         raise JaxcalInputError(f"learning_rate must be a positive number, got {learning_rate!r}")

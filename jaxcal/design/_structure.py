@@ -36,6 +36,7 @@ from .._errors import JaxcalInputError
 from .._kinematics import inverse_kinematics
 from ._design_problem import DesignProblem, stroke_violation, with_geometry
 from ._indices import predicted_error
+from ._plans import MAX_STEPS
 from .._manipulator import nominal_parameters_of
 from .._programs import program
 
@@ -277,8 +278,8 @@ def optimise_structure(
     better), so ``optimised_loss <= nominal_loss``.
     """
     names = design_dimensions(problem.manipulator) if names is None else tuple(names)
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
-        raise JaxcalInputError(f"steps must be a whole number >= 0, got {steps!r}")
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or not 0 <= steps <= MAX_STEPS:
+        raise JaxcalInputError(f"steps must be a whole number in [0, {MAX_STEPS}], got {steps!r}")
     if isinstance(learning_rate, bool) or not isinstance(learning_rate, (int, float)) or not learning_rate > 0:
         raise JaxcalInputError(f"learning_rate must be a positive number, got {learning_rate!r}")
     if not isinstance(move_plan, bool):

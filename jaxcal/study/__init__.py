@@ -20,7 +20,7 @@ from . import _figures, _report
 from ._cases import StudyCase, acceptable_range, run_case, trial_keys
 from ._comparison import MethodComparison, compare_methods
 from ._findings import Evidence, Finding, judge
-from ._monte_carlo import MonteCarloSamples, monte_carlo, summarise
+from ._monte_carlo import MonteCarloSamples, check_monte_carlo_size, monte_carlo, summarise
 from ._settings import STUDY_MODELS, StudySettings
 
 DOFS = (6, 5)
@@ -69,6 +69,11 @@ MONTE_CARLO_HEADER = ["model", "dof", "realisation", "method", "status", "iterat
 def reproduce(directory: str, settings: StudySettings = StudySettings(), progress=print) -> Reproduction:
     """Run the whole study and write its tables, figures, ``report.md`` and ``summary.json``
     into ``directory`` (created if missing; its files of the same names are replaced)."""
+    for model in settings.models:  # every size checked before anything runs or is written
+        manipulator = get_model(model)
+        for dof in DOFS:
+            check_monte_carlo_size(manipulator, dof, settings, settings.trials,
+                                   settings.points_for(manipulator) ** len(manipulator.output_range))
     os.makedirs(directory, exist_ok=True)
     start = time.perf_counter()
     cases, evidence, monte_carlo_summary, mc_rows = [], [], {}, []

@@ -124,6 +124,17 @@ class MonteCarloSamples(eqx.Module):
         return self.converged(method) & (np.asarray(self.errors[method].n_failed) == 0)
 
 
+def check_monte_carlo_size(manipulator, dof: int, settings, trials: int, n_targets: int, n_methods: int = 3) -> None:
+    """Refuse (:class:`jaxcal.JaxcalInputError`, one line) a Monte Carlo that would not fit:
+    every realisation at once, its Jacobians (the identification's and its copy in the
+    sweeps) and the kinematics at the ``n_targets`` targets before and after each method."""
+    n_identified = len(resolve_identified(manipulator, study_measurement(manipulator, dof, settings), "complete"))
+    per_trial = (2 * jacobian_bytes(manipulator, settings.n_poses, dof, n_identified)
+                 + (n_methods + 1) * kinematics_bytes(manipulator, n_targets))
+    check_memory(trials * per_trial, f"a Monte Carlo of {trials} realisations of {manipulator.name} ({dof}-DOF, "
+                 f"{settings.n_poses} poses)", "fewer trials (--trials) or poses (StudySettings.n_poses)")
+
+
 def monte_carlo(manipulator, dof: int, settings, keys, targets, methods=tuple(METHODS)) -> MonteCarloSamples:
     """Output errors over the realisations ``keys`` (T, 2) of errors and noise (see
     :func:`realisation`), for each of ``methods`` and before calibration (see the module
@@ -131,12 +142,7 @@ def monte_carlo(manipulator, dof: int, settings, keys, targets, methods=tuple(ME
     measurement = study_measurement(manipulator, dof, settings)
     trials = int(keys.shape[0])
     identified = resolve_identified(manipulator, measurement, "complete")
-    # Every realisation at once: its Jacobians (identification and its copy in the sweeps),
-    # and the kinematics at the targets before and after each method.
-    per_trial = (2 * jacobian_bytes(manipulator, settings.n_poses, dof, len(identified))
-                 + (len(methods) + 1) * kinematics_bytes(manipulator, int(np.shape(targets)[0])))
-    check_memory(trials * per_trial, f"a Monte Carlo of {trials} realisations of {manipulator.name} ({dof}-DOF, "
-                 f"{settings.n_poses} poses)", "fewer trials (--trials) or poses (StudySettings.n_poses)")
+    check_monte_carlo_size(manipulator, dof, settings, trials, int(np.shape(targets)[0]), len(methods))
     second = resolve_second_stage(manipulator, measurement, "complete")
     keys = _pad(keys)
     count = keys.shape[0]
