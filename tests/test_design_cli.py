@@ -215,3 +215,14 @@ def test_a_plan_whose_commands_disagree_with_its_poses_is_refused(plan, tmp_path
     code, _, err = run_cli(capsys, "simulate", "--model", "3prs", "--plan", bare, "--out", tmp_path / "m.csv",
                            "--truth", tmp_path / "t.json")
     assert code == 0, err
+
+
+def test_long_design_work_says_so_on_stderr(plan, tmp_path, capsys):
+    # The fixture's run again (the same programs): the gradient stage is announced on stderr,
+    # stdout keeps the JSON alone.
+    code, out, err = run_cli(capsys, "design", "poses", "--model", "3prs", "--dof", "5", "--poses", "8",
+                             "--criterion", "o1", "--steps", "15", "--starts", "2", "--out", tmp_path / "p.csv",
+                             "--json")
+    assert code == 0, err
+    assert "jaxcal design poses: 15 gradient steps from 3 starting plans of 8 poses" in err
+    assert json.loads(out)["optimised"] == plan[1]["optimised"]

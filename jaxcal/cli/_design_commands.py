@@ -2,13 +2,14 @@
 studies (:mod:`jaxcal.design`) on the command line."""
 
 import os
+import sys
 
 from .._errors import JaxcalInputError
 from .._manipulator import nominal_parameters_of
 from .._seeds import key_from_seed
 from .._simulation import keys_from_seed
 from ._common import (
-    MEASUREMENT_HELP, ComputationFailed, describe, emit, instrument, instrumented, model, refuse_with_instrument, seed_option,
+    MEASUREMENT_HELP, ComputationFailed, Progress, describe, emit, instrument, instrumented, model, refuse_with_instrument, seed_option,
     count_option,
 )
 
@@ -204,6 +205,10 @@ def design_poses(args) -> None:
                else design.design_problem(robot, measurement=given))
     optimisation_key, validation_key = keys_from_seed(args.seed)
     include = None if args.include is None else design.read_plan(args.include, manipulator)[0]
+    if args.steps:  # long work says so
+        sys.stderr.write(f"jaxcal design poses: {args.steps} gradient steps from {args.starts + 1} starting plans of "
+                         f"{args.poses} poses (its program alone takes tens of seconds to compile)\n")
+        sys.stderr.flush()
     result = design.optimise_plan(problem, args.poses, args.criterion, args.steps, args.starts, optimisation_key,
                                   include=include, **constraints)
     candidates = len(design.default_candidates(problem, args.poses))
@@ -293,10 +298,14 @@ def _validate(problem, tasks, n_poses, trials, key) -> dict:
 
     sizes = sorted({max(n_poses, int(round(m * n_poses))) for m in VALIDATION_MULTIPLES})
     machines_key, poses_key = jax.random.split(key)
+    # Long work says so: one Monte Carlo (a pipeline compiled anew) per plan size.
+    progress = Progress("design poses", f"Monte Carlo of {trials} machines per plan, plans")
     runs = {"optimised": design.validate_plan(problem, tasks, machines_key, trials)}
-    for size in sizes:
+    progress(1, 1 + len(sizes))
+    for done, size in enumerate(sizes, start=2):
         plans = design.random_plans(problem.manipulator, jax.random.fold_in(poses_key, size), trials, size)
         runs[f"random_{size}"] = design.validate_plan(problem, plans, machines_key)
+        progress(done, 1 + len(sizes))
     figures = {
         name: {method: design.error_distribution(run, method).as_dict() for method in ("before", "ls", "tsvd")}
         for name, run in runs.items()
