@@ -53,11 +53,12 @@ class AbstractManipulator(eqx.Module):
     default) takes the measurement point.
     """
 
-    name: ClassVar[str]
-    description: ClassVar[str]
-    actuator_names: ClassVar[tuple]
-    configuration_names: ClassVar[tuple]
-    task_components: ClassVar[tuple]
+    # Every concrete model defines these (equinox refuses to instantiate one that does not).
+    name: eqx.AbstractClassVar[str]
+    description: eqx.AbstractClassVar[str]
+    actuator_names: eqx.AbstractClassVar[tuple]
+    configuration_names: eqx.AbstractClassVar[tuple]
+    task_components: eqx.AbstractClassVar[tuple]
     measurement_point: ClassVar[tuple] = (0.0, 0.0, 0.0)
     #: The tool centre point in the platform frame (3 numbers, m) whose pose the task
     #: coordinates give; None: the measurement point (see :func:`jaxcal.tool_point_of`).

@@ -209,3 +209,15 @@ def test_what_a_model_file_prints_at_import_leaves_json_output_intact(tmp_path, 
     assert code == 0, err
     assert "link_length" in json.dumps(json.loads(out))  # stdout is jaxcal's JSON alone
     assert "loading my robot" in err
+
+
+def test_a_model_class_without_its_constants_cannot_be_built():
+    # The class constants are equinox abstract class variables: checked by equinox, not by hand.
+    class Unnamed(jaxcal.AbstractManipulator):
+        stroke: tuple = ((0.0, 1.0),)
+        output_range: tuple = ((0.0, 1.0),)
+
+    with pytest.raises(TypeError, match="abstract class attributes") as error:
+        Unnamed()
+    for constant in ("name", "description", "actuator_names", "configuration_names", "task_components"):
+        assert constant in str(error.value)
