@@ -412,10 +412,14 @@ def host_loop_identification(problem, solver, options: IdentificationOptions, ax
     return _finish_program(problem, state, options, axes)
 
 
-def raise_if_failed(result: IdentificationResult, what: str = "identification") -> None:
-    """Raise :class:`jaxcal.IdentificationError` (carrying ``result``) unless it converged."""
+def raise_if_failed(result: IdentificationResult, what: str = "identification") -> IdentificationResult:
+    """``result``, where it converged; else raise :class:`jaxcal.IdentificationError` carrying
+    it. Traced (under ``jit`` or ``vmap``), the check goes into the program with
+    ``eqx.error_if``: the call raises when the program runs, with the message and without the
+    result."""
     if isinstance(result.iterations, jax.core.Tracer):
-        raise JaxcalInputError("throw=True needs concrete results: under jit or vmap pass throw=False")
+        return eqx.error_if(result, jnp.any(~result.converged),
+                            f"{what} did not converge (throw=True; run it with throw=False for its status)")
     if np.ndim(result.iterations) != 0:
         raise JaxcalInputError("throw=True applies to one identification, not to a batch: pass throw=False")
     if not bool(result.converged):
@@ -425,6 +429,7 @@ def raise_if_failed(result: IdentificationResult, what: str = "identification") 
             f"updates; condition number at the start {float(result.initial.condition_number):.3g})",
             result,
         )
+    return result
 
 
 def identify(
@@ -445,10 +450,11 @@ def identify(
       stack.
     - `max_iterations`, `step_tolerance` (m or rad), `divergence_factor`: stopping rules.
     - `throw`: raise :class:`jaxcal.IdentificationError` unless it converged. Off by default:
-      non-convergence is a result, reported by ``status`` with every diagnostic; batched and
-      traced calls must leave it off.
+      non-convergence is a result, reported by ``status`` with every diagnostic. Under ``jit``
+      or ``vmap`` the check is part of the program (``eqx.error_if``): the call raises when it
+      runs, without the result.
 
-    Jit- and vmap-compatible with ``throw=False`` (the default).
+    Jit- and vmap-compatible.
     """
     options = IdentificationOptions.checked(max_iterations, step_tolerance, divergence_factor)
     solver = as_stacked(solver)
@@ -457,5 +463,5 @@ def identify(
     else:
         result = host_loop_identification(problem, solver, options)
     if throw:
-        raise_if_failed(result)
+        result = raise_if_failed(result)
     return result

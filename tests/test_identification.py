@@ -221,6 +221,24 @@ def test_divergence_is_reported_with_the_starting_parameters():
     assert raised.value.result is not None and not bool(raised.value.result.converged)
 
 
+def test_throw_works_under_jit_and_vmap():
+    # Traced, the convergence check is part of the program (eqx.error_if): it raises when the
+    # program runs.
+    problem, _, _, _ = _case("3prs", 6, 6)
+    data = problem.data
+    scatter = 0.3 * jax.random.normal(jax.random.PRNGKey(0), data.measured.shape)
+    wrecked = problem.with_data(jaxcal.CalibrationData(data.actuators, data.measured + scatter))
+    run = jax.jit(lambda p: jaxcal.identify(p, jaxcal.LeastSquares(), throw=True).final_residual_norm)
+    np.testing.assert_allclose(run(problem), jaxcal.identify(problem, jaxcal.LeastSquares()).final_residual_norm,
+                               rtol=1e-10)
+    with pytest.raises(Exception, match="identification did not converge"):
+        jax.block_until_ready(run(wrecked))
+    # Under vmap too: one failed entry of the batch raises.
+    batched = jax.jit(jax.vmap(lambda p: jaxcal.identify(p, jaxcal.LeastSquares(), throw=True).converged))
+    with pytest.raises(Exception, match="identification did not converge"):
+        jax.block_until_ready(batched(jaxcal.stack_problems([problem, wrecked])))
+
+
 def test_a_failed_identification_returns_its_best_iterate():
     # Two updates only: the iteration stops at max_iterations, and what it hands back is the
     # iterate of smallest residual norm, whose norm the history records.
