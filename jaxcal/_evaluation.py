@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._arrays import array_namespace, map_in_chunks
-from ._kinematics import forward_kinematics, inverse_kinematics, task_coordinates, tool_pose
+from ._kinematics import forward_kinematics, inverse_kinematics, task_coordinates, task_grid_rows, tool_pose
 from ._manipulator import AbstractManipulator, tool_point_of
 from ._parameters import AbstractParameters
 from ._rotation import rigid_alignment, rotation_from_angles
@@ -235,15 +235,6 @@ def output_error_statistics(
 GRID_CHUNK = 32768
 
 
-def grid_targets(manipulator: AbstractManipulator, points_per_axis: int, start: int, stop: int) -> np.ndarray:
-    """Rows ``start:stop`` (flat, C order) of :func:`jaxcal.task_grid`, built alone on the host:
-    (stop - start, n_task), SI units."""
-    bounds = np.asarray(manipulator.output_range, dtype=np.float64)
-    axes = [np.linspace(lo, hi, points_per_axis) for lo, hi in bounds]
-    index = np.unravel_index(np.arange(start, stop), (points_per_axis,) * len(axes))
-    return np.stack([axis[i] for axis, i in zip(axes, index)], axis=-1)
-
-
 def grid_output_error_statistics(
     manipulator: AbstractManipulator, model_params, true_params, points_per_axis: int, chunk: int = GRID_CHUNK,
     progress=None,
@@ -257,7 +248,7 @@ def grid_output_error_statistics(
     each chunk with the targets done so far."""
     total = int(points_per_axis) ** len(manipulator.output_range)
     chunk = max(1, min(int(chunk), total))
-    blocks = (grid_targets(manipulator, points_per_axis, start, min(start + chunk, total))
+    blocks = (task_grid_rows(manipulator, points_per_axis, start, min(start + chunk, total))
               for start in range(0, total, chunk))
 
     def errors_of(targets):

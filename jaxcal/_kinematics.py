@@ -250,11 +250,19 @@ def inverse_kinematics(
 
 
 def task_grid(manipulator: AbstractManipulator, points_per_axis: int):
-    """A regular grid over the output range: (points_per_axis ** n_task, n_task)."""
-    bounds = np.asarray(manipulator.output_range, dtype=np.float64)  # on the host: no programs
+    """A regular grid over the output range: (points_per_axis ** n_task, n_task), the last task
+    coordinate varying fastest."""
+    total = int(points_per_axis) ** len(manipulator.output_range)
+    return device_array(task_grid_rows(manipulator, points_per_axis, 0, total))
+
+
+def task_grid_rows(manipulator: AbstractManipulator, points_per_axis: int, start: int, stop: int) -> np.ndarray:
+    """Rows ``start:stop`` of :func:`task_grid`, built alone on the host (no program, and not
+    the whole grid): (stop - start, n_task), SI units."""
+    bounds = np.asarray(manipulator.output_range, dtype=np.float64)
     axes = [np.linspace(lo, hi, points_per_axis) for lo, hi in bounds]
-    mesh = np.meshgrid(*axes, indexing="ij")
-    return device_array(np.stack([m.ravel() for m in mesh], axis=-1))
+    index = np.unravel_index(np.arange(start, stop), (points_per_axis,) * len(axes))
+    return np.stack([axis[i] for axis, i in zip(axes, index)], axis=-1)
 
 
 def sample_tasks(manipulator: AbstractManipulator, key, n_poses: int):

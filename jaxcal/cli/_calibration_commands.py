@@ -213,7 +213,6 @@ def calibrate(args) -> None:
     if args.robust_scale is not None and args.robust is None:
         raise JaxcalInputError("--robust-scale sets the scale of a robust loss: give --robust too")
     rule = DEFAULT_RULE if args.rule is None else args.rule
-    robust_scale = "mad" if args.robust_scale is None else args.robust_scale
     manipulator = model(args)
     check_output_path(args.out, args.force)
     given, text = instrument(args)
@@ -237,7 +236,8 @@ def calibrate(args) -> None:
     if setup.prior is not None:  # the header's target std, where the prior file gives none
         header = jaxcal.prior_standard_deviations(setup.reference, parameters=setup.prior)
         prior = header if prior is None else np.where(np.isfinite(prior), prior, header)
-    robust = None if args.robust is None else jaxcal.RobustLoss(args.robust, scale=robust_scale)
+    scale = {} if args.robust_scale is None else {"scale": args.robust_scale}  # else RobustLoss's default
+    robust = None if args.robust is None else jaxcal.RobustLoss(args.robust, **scale)
     if args.max_iterations is not None and args.max_iterations < 1:
         raise JaxcalInputError(f"--max-iterations must be a positive integer, got {args.max_iterations}")
     options = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}

@@ -105,29 +105,31 @@ def describe(measurement) -> str:
 MAX_COUNT = 2**31 - 1
 
 
-def count_option(text: str) -> int:
-    """argparse type of a count (``--poses``, ``--steps``, ...): a whole number of at most
-    :data:`MAX_COUNT` (each command checks its own lower bound), else argparse's one-line error
-    and exit status 2, never an ``OverflowError`` deep inside."""
+def _whole_number(text: str, least=None, most=None) -> int:
+    """``text`` as an int within ``[least, most]`` (None: unbounded), else argparse's error."""
+    what = "a whole number" if least is None else f"a whole number >= {least}"
     try:
         value = int(text, 10)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if abs(value) > MAX_COUNT:
-        raise argparse.ArgumentTypeError(f"must be a whole number of at most {MAX_COUNT}, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+    if least is not None and value < least:
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+    if most is not None and abs(value) > most:
+        raise argparse.ArgumentTypeError(f"must be a whole number of at most {most}, got {text!r}")
     return value
+
+
+def count_option(text: str) -> int:
+    """argparse type of a count (``--poses``, ``--steps``, ...): a whole number of at most
+    :data:`MAX_COUNT` in size (each command checks its own lower bound), else argparse's
+    one-line error and exit status 2, never an ``OverflowError`` deep inside."""
+    return _whole_number(text, most=MAX_COUNT)
 
 
 def seed_option(text: str) -> int:
-    """argparse type of ``--seed``: any non-negative integer (keys from seeds of any size:
+    """argparse type of ``--seed``: any whole number >= 0 (keys from seeds of any size:
     :mod:`jaxcal._seeds`), else argparse's one-line error and exit status 2."""
-    try:
-        value = int(text, 10)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
-    return value
+    return _whole_number(text, least=0)
 
 
 class Progress:
