@@ -244,7 +244,7 @@ def finite_difference_jacobian(flat, actuators, measurement, columns=None):
 
 
 def filtered_step(jacobian, residual, filter_factors, deviation):
-    """``V diag(f / s) U^T r - V diag(1 - f) V^T x`` from one SVD (see jaxcal._solvers)."""
+    """``V diag(f / s) U^T r - V diag(1 - f) V^T x`` from one SVD (see jaxcal._calibration.solvers)."""
     u, s, vt = np.linalg.svd(jacobian, full_matrices=False)
     f = filter_factors(s)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -6,7 +6,7 @@ import json
 import math
 import os
 
-from jaxcal import write_atomic
+from jaxcal.io import write_atomic
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 

@@ -1,4 +1,4 @@
-"""``python -m benchmarks.sizes``: the memory per pose that :mod:`jaxcal._sizes` plans with,
+"""``python -m benchmarks.sizes``: the memory per pose that :mod:`jaxcal._core.sizes` plans with,
 measured by XLA's memory analysis (arguments + outputs + temporaries of the compiled program).
 
 For each built-in model, the kinematics of ``jaxcal evaluate`` (:func:`jaxcal.output_errors`),
@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxcal
-from jaxcal._sizes import jacobian_bytes, kinematics_bytes
+from jaxcal._core.sizes import jacobian_bytes, kinematics_bytes
 
 SIZES = (1000, 4000)
 
@@ -41,7 +41,7 @@ def per_pose(name: str) -> dict:
             _bytes(lambda q: jaxcal.identification_jacobian(robot, params, q, measurement).jacobian, commands),
         ))
     slopes = (np.asarray(totals[1]) - np.asarray(totals[0])) / (SIZES[1] - SIZES[0])
-    n_params = int(jaxcal.flatten_parameters(params)[0].shape[0])
+    n_params = int(jaxcal.internal.flatten_parameters(params)[0].shape[0])
     return {"evaluate": slopes[0], "simulate": slopes[1], "jacobian": slopes[2],
             "estimate_kinematics": kinematics_bytes(robot, 1), "estimate_jacobian": jacobian_bytes(robot, 1, 6, n_params)}
 
@@ -55,7 +55,7 @@ def main() -> int:
         print(f"| {name} | {row['evaluate']:.0f} | {row['simulate']:.0f} | {row['estimate_kinematics']:.0f} | "
               f"{row['jacobian']:.0f} | {row['estimate_jacobian']:.0f} |")
         ok &= max(row["evaluate"], row["simulate"]) < row["estimate_kinematics"] and row["jacobian"] < row["estimate_jacobian"]
-    print("bytes per pose, XLA's memory analysis; estimate: jaxcal._sizes")
+    print("bytes per pose, XLA's memory analysis; estimate: jaxcal._core.sizes")
     return 0 if ok else 1
 
 

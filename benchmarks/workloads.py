@@ -42,12 +42,12 @@ import numpy as np
 import scipy
 
 import jaxcal
-from jaxcal import _solvers as solvers_module
+from jaxcal._calibration import solvers as solvers_module
 
-# float64, and one XLA pool thread as jaxcal.configure() sets it (jaxlib 0.10.2's batched
-# LAPACK kernels deadlock on a larger pool); the OpenBLAS threads are --blas-threads'.
+# float64, and one XLA pool thread as jaxcal.internal.limit_threads() sets it (jaxlib 0.10.2's
+# batched LAPACK kernels deadlock on a larger pool); the OpenBLAS threads are --blas-threads'.
 os.environ.setdefault("NPROC", "1")
-jaxcal.configure(single_threaded=False)
+jaxcal.configure()
 
 from . import baseline, blas_threads
 from .timing import compiled_memory, measure, python_allocation_peak
@@ -231,7 +231,7 @@ def _numbers(timing: dict) -> dict:
 
 
 def _flat(params):
-    return np.asarray(jaxcal.flatten_parameters(params)[0])
+    return np.asarray(jaxcal.internal.flatten_parameters(params)[0])
 
 
 # W1
@@ -302,9 +302,9 @@ def identification_workload(settings: Settings) -> dict:
     """W2: one TSVD identification, exactly ``iterations`` updates."""
     robot = _robot()
     measurement, data, _ = calibration_problem(settings.poses, 5, settings.seed)
-    base = jaxcal.resolve_identified(robot, measurement, "complete")
+    base = jaxcal.internal.resolve_identified(robot, measurement, "complete")
     options = fixed_iterations(settings.iterations)
-    solver = jaxcal.make_solver("tsvd", settings.truncation_rank)
+    solver = jaxcal.internal.make_solver("tsvd", settings.truncation_rank)
     flat0 = _flat(robot.nominal_parameters())
     q, measured = np.asarray(data.actuators), np.asarray(data.measured)
     model = _baseline_measurement(measurement)
@@ -346,11 +346,11 @@ def least_squares_case(settings: Settings) -> dict:
     ``scipy.optimize.least_squares`` (Levenberg-Marquardt, finite-difference Jacobian)."""
     robot = _robot()
     measurement, data, _ = calibration_problem(settings.poses, 6, settings.seed)
-    base = jaxcal.resolve_identified(robot, measurement, "complete")
+    base = jaxcal.internal.resolve_identified(robot, measurement, "complete")
     flat0 = _flat(robot.nominal_parameters())
     q, measured = np.asarray(data.actuators), np.asarray(data.measured)
     model = _baseline_measurement(measurement)
-    solver = jaxcal.make_solver("ls")
+    solver = jaxcal.internal.make_solver("ls")
     ours = _time(lambda: _identify(robot, measurement, data, solver, base), settings, "jax")
     theirs = _time(
         lambda: baseline.least_squares_lm(flat0, q, measured, model, base), settings, "numpy"
@@ -369,7 +369,7 @@ def least_squares_case(settings: Settings) -> dict:
         "jaxcal": _numbers(ours),
         "baseline": _numbers(theirs),
         "speedup": theirs["median_s"] / ours["median_s"],
-        "jaxcal_status": str(jaxcal.status_names(ours["output"].status)),
+        "jaxcal_status": str(jaxcal.internal.status_names(ours["output"].status)),
         "jaxcal_iterations": int(ours["output"].iterations),
         "scipy_status": int(result.status),
         "scipy_residual_evaluations": int(result.residual_evaluations),
@@ -388,7 +388,7 @@ def least_squares_case(settings: Settings) -> dict:
 def _sweep_problem(settings: Settings, grid_size: int):
     robot = _robot()
     measurement, data, _ = calibration_problem(settings.poses, 5, settings.seed)
-    base = jaxcal.resolve_identified(robot, measurement, "complete")
+    base = jaxcal.internal.resolve_identified(robot, measurement, "complete")
     mus = np.logspace(-14.0, 2.0, grid_size)
     return robot, measurement, data, base, mus
 
@@ -396,7 +396,7 @@ def _sweep_problem(settings: Settings, grid_size: int):
 def time_sweep(settings: Settings, grid_size: int) -> dict:
     """jaxcal's vmapped sweep over ``grid_size`` ridge parameters, timed."""
     robot, measurement, data, base, mus = _sweep_problem(settings, grid_size)
-    solvers = jaxcal.Ridge(jnp.asarray(mus))
+    solvers = jaxcal.internal.Ridge(jnp.asarray(mus))
     options = fixed_iterations(settings.iterations)
     timing = _time(
         lambda: _sweep(robot, measurement, data, solvers, base, **options),
@@ -412,7 +412,7 @@ def time_sweep(settings: Settings, grid_size: int) -> dict:
     timing["all_ran_all_iterations"] = bool(
         np.all(np.asarray(result.iterations) == settings.iterations)
     )
-    timing["statuses"] = sorted(set(jaxcal.status_names(result.status).tolist()))
+    timing["statuses"] = sorted(set(jaxcal.internal.status_names(result.status).tolist()))
     return timing, result
 
 
@@ -464,10 +464,10 @@ def _profile_sweep(settings, robot, measurement, data, base, matrix, grid_size) 
     nominal machine (``batched_jacobian_warm``, as the identification's later iterations do);
     and the SVD of the (N * 5, n_base) matrix."""
     nominal = robot.nominal_parameters()
-    flat0, unflatten = jaxcal.flatten_parameters(nominal)
+    flat0, unflatten = jaxcal.internal.flatten_parameters(nominal)
     keys = jax.random.split(jax.random.PRNGKey(settings.seed + 3), grid_size)
     flats = jax.vmap(
-        lambda k: jaxcal.flatten_parameters(jaxcal.perturb_parameters(unflatten(flat0), k))[0]
+        lambda k: jaxcal.internal.flatten_parameters(jaxcal.perturb_parameters(unflatten(flat0), k))[0]
     )(keys)
     actuators = data.actuators
 
@@ -531,7 +531,7 @@ def sweep_workload(settings: Settings) -> dict:
         np.linspace(0, settings.grid - 1, min(settings.grid, affordable)).round().astype(int)
     )
     times, deviations = [], []
-    identified = np.asarray(jax.vmap(lambda p: jaxcal.flatten_parameters(p)[0])(result.params))
+    identified = np.asarray(jax.vmap(lambda p: jaxcal.internal.flatten_parameters(p)[0])(result.params))
     for i in subset:
         start = time.perf_counter()
         run = run_baseline(mus[i])

@@ -29,7 +29,7 @@ wrong. It returns a summary of what it measured when everything holds.
    finite and below ``condition_bound``.
 6. A real machine (parameters with random errors of 0.1 mm and 1 mrad), at random poses and
    on the grid: the same round trips, and forward kinematics closes the loops (residual below
-   :data:`jaxcal.RESIDUAL_TOLERANCE`) in the working mode (``in_working_mode`` accepts it).
+   :data:`jaxcal.internal.RESIDUAL_TOLERANCE`) in the working mode (``in_working_mode`` accepts it).
 7. Batched (vmapped) forward kinematics equals a Python loop over the random poses.
 8. The identification Jacobian (6-DOF, :func:`jaxcal.identification_jacobian`) equals central
    finite differences of forward kinematics.
@@ -43,7 +43,7 @@ wrong. It returns a summary of what it measured when everything holds.
    and angle ranges lie within +-pi.
 
 Instruments have a contract of their own: :func:`check_measurement` (see
-:mod:`jaxcal._measurement_contract`).
+:mod:`jaxcal._identification.measurement_contract`).
 
 A method that raises, or that branches in Python on a traced array (``if x > 0`` inside
 ``jit``), fails the check with a message naming the method, its file and line, and the rule.
@@ -62,8 +62,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._jacobian import identification_jacobian
-from ._kinematics import (
+from ._identification.jacobian import identification_jacobian
+from ._kinematics.kinematics import (
     RESIDUAL_TOLERANCE,
     check_workspace,
     forward_kinematics,
@@ -72,9 +72,9 @@ from ._kinematics import (
     task_grid,
     tool_poses,
 )
-from ._manipulator import POSE_COMPONENT_NAMES, AbstractManipulator
-from ._model_errors import own_errors_named
-from ._parameters import (
+from ._kinematics.manipulator import POSE_COMPONENT_NAMES, AbstractManipulator
+from ._core.model_errors import own_errors_named
+from ._kinematics.parameters import (
     AbstractParameters,
     flatten_parameters,
     host_flat,
@@ -82,11 +82,12 @@ from ._parameters import (
     parameter_names,
     parameter_units,
 )
-from ._measurement import Measurement
-from ._measurement_contract import MeasurementContractError, MeasurementReport, check_measurement, check_measurement_shapes
-from ._simulation import perturb_parameters
-from ._programs import program
-from ._seeds import key_from_seed
+from ._measurement.measurement import Measurement
+from ._identification.measurement_contract import MeasurementReport, check_measurement
+from ._measurement.contract import MeasurementContractError, check_measurement_shapes
+from ._measurement.simulation import perturb_parameters
+from ._core.programs import program
+from ._core.seeds import key_from_seed
 
 #: Tolerance (m, rad) of the forward-inverse round trip, as in :func:`jaxcal.check_workspace`.
 ROUND_TRIP_TOLERANCE = 1e-9
@@ -492,7 +493,7 @@ def check_manipulator(
 
 def _the_models_errors_named(manipulator):
     """An exception raised in the model's own code becomes a :class:`ManipulatorContractError`
-    naming its method, file and line (:func:`jaxcal._model_errors.describe_model_error`)."""
+    naming its method, file and line (:func:`jaxcal._core.model_errors.describe_model_error`)."""
     return own_errors_named(manipulator, ManipulatorContractError, f"model {_Checker(manipulator).label}")
 
 

@@ -15,6 +15,7 @@ import jaxcal
 TEST_CACHE = os.environ.get("JAXCAL_TEST_CACHE_DIR") or os.path.join(
     tempfile.gettempdir(), f"jaxcal-test-cache-{os.getuid()}"
 )
+jaxcal.internal.limit_threads()  # jaxlib 0.10's deadlock (jaxcal/_core/threads.py); a no-op elsewhere
 jaxcal.configure(compilation_cache=TEST_CACHE)
 # The jaxcal command (run in this process by run_cli, or as a subprocess) uses the same cache
 # rather than the user's default one.

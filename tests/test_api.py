@@ -59,15 +59,6 @@ def test_public_names_are_sorted_and_exist(module):
         assert hasattr(module, name), name
 
 
-def test_the_api_page_is_up_to_date():
-    done = subprocess.run([sys.executable, os.path.join(ROOT, "docs", "generate_api.py"), "--check"],
-                          capture_output=True, text=True, cwd=ROOT)
-    assert done.returncode == 0, done.stderr
-    page = open(os.path.join(ROOT, "docs", "api.md"), encoding="utf-8").read()
-    for name in jaxcal.__all__:
-        assert f"### `{name}" in page, name
-
-
 def _python_files():
     for folder, _, files in os.walk(PACKAGE):
         for name in files:
@@ -119,16 +110,16 @@ def _umask():
 
 def test_atomic_writes_give_new_files_the_umask_mode_and_keep_an_existing_mode(tmp_path):
     new = tmp_path / "new.txt"
-    jaxcal.write_atomic(str(new), "hello\n")
+    jaxcal.io.write_atomic(str(new), "hello\n")
     assert stat.S_IMODE(os.stat(new).st_mode) == 0o666 & ~_umask()
     assert new.read_text() == "hello\n"
     os.chmod(new, 0o640)
-    jaxcal.write_atomic(str(new), "again\n", force=True)
+    jaxcal.io.write_atomic(str(new), "again\n", force=True)
     assert stat.S_IMODE(os.stat(new).st_mode) == 0o640 and new.read_text() == "again\n"
     with pytest.raises(jaxcal.JaxcalInputError, match="exists; pass --force"):
-        jaxcal.write_atomic(str(new), "no")
+        jaxcal.io.write_atomic(str(new), "no")
     with pytest.raises(jaxcal.JaxcalInputError, match="is a directory"):
-        jaxcal.write_atomic(str(tmp_path), "no", force=True)
+        jaxcal.io.write_atomic(str(tmp_path), "no", force=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["new.txt"]  # no temporary left
 
 
@@ -151,3 +142,89 @@ def test_the_version_is_the_packages_one():
     with open(os.path.join(ROOT, "pyproject.toml")) as handle:  # tomllib is Python 3.11+
         declared = re.search(r'^version = "([^"]+)"$', handle.read(), re.MULTILINE).group(1)
     assert jaxcal.__version__ == importlib.metadata.version("jaxcal") == declared
+
+
+#: The floors of the house, lowest first: a module imports only from its own floor or below.
+#: ``jaxcal/__init__.py`` and ``jaxcal.internal`` sit on top of all of them.
+LAYERS = (
+    ("_core",),  # errors, arrays, compiled programs, configuration, seeds, sizes, user code
+    ("_kinematics",),  # parameters, the manipulator, Newton's root, rotations, kinematics
+    ("_measurement", "models"),  # measurement models, data, prediction, simulation; built-in models
+    ("measurements",),  # the built-in instruments beyond the pose
+    ("_identification",),  # Jacobian, identifiability, problem, datum, frames, robust loss, prior
+    ("_calibration", "_evaluation"),  # solvers, methods, the loop, batches, rules, stages; errors, tables
+    ("io",),  # every file format
+    ("design", "study", "testing"),  # design studies, the reference study, contract checks
+    ("cli", "__main__"),  # the command line
+)
+_FLOOR = {package: floor for floor, packages in enumerate(LAYERS) for package in packages}
+
+
+def _module_name(path):
+    parts = os.path.relpath(path, ROOT)[:-3].split(os.sep)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imported_modules(path, top_level_only=False):
+    """The jaxcal modules ``path`` imports (relative imports resolved)."""
+    name = _module_name(path)
+    package = name if path.endswith("__init__.py") else name.rsplit(".", 1)[0]
+    tree = ast.parse(open(path, encoding="utf-8").read(), path)
+    nodes = tree.body if top_level_only else ast.walk(tree)
+    for node in nodes:
+        if isinstance(node, ast.ImportFrom) and node.level:
+            base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+            target = ".".join(base + ([node.module] if node.module else []))
+            if node.module:
+                yield target
+            else:
+                yield from (f"{target}.{alias.name}" for alias in node.names)
+
+
+def _floor_of(module):
+    parts = module.split(".")
+    if len(parts) < 2 or module == "jaxcal.internal":
+        return len(LAYERS)  # the package's own namespace
+    return _FLOOR.get(parts[1])
+
+
+def test_every_module_sits_on_a_floor():
+    for path in _python_files():
+        assert _floor_of(_module_name(path)) is not None, f"{path} is on no floor of LAYERS"
+
+
+def test_no_module_imports_from_a_floor_above_its_own():
+    offences = []
+    for path in _python_files():
+        own = _floor_of(_module_name(path))
+        for target in _imported_modules(path):
+            floor = _floor_of(target)
+            if floor is not None and floor > own:
+                offences.append(f"{_module_name(path)} (floor {own}) imports {target} (floor {floor})")
+    assert not offences, offences
+
+
+def test_no_circular_imports():
+    graph = {}
+    for path in _python_files():
+        graph[_module_name(path)] = {t for t in _imported_modules(path, top_level_only=True) if t.startswith("jaxcal")}
+    state, cycles = {}, []
+
+    def visit(node, trail):
+        state[node] = "open"
+        for nxt in sorted(graph.get(node, ())):
+            if nxt not in graph:
+                continue
+            if state.get(nxt) == "open":
+                cycles.append(trail[trail.index(nxt):] + [nxt] if nxt in trail else [node, nxt])
+            elif nxt not in state:
+                visit(nxt, trail + [nxt])
+        state[node] = "done"
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [node])
+    # A package's __init__ importing its own modules is no cycle: they import the modules, not it.
+    cycles = [c for c in cycles if not all(m == c[0] or m.startswith(c[0] + ".") for m in c[1:]) and
+              not any(a.startswith(b + ".") or b.startswith(a + ".") for a, b in zip(c, c[1:]))]
+    assert not cycles, cycles

@@ -25,7 +25,7 @@ ROBOT = jaxcal.get_model("3prs")
 
 
 def _flat(params):
-    return np.asarray(jaxcal.flatten_parameters(params)[0])
+    return np.asarray(jaxcal.internal.flatten_parameters(params)[0])
 
 
 def _model(measurement):
@@ -100,8 +100,8 @@ def problem_6dof():
 @pytest.fixture(scope="module")
 def least_squares_6dof(problem_6dof):
     measurement, data, _ = problem_6dof
-    base = jaxcal.resolve_identified(ROBOT, measurement, "complete")
-    return jaxcal.identify(jaxcal.CalibrationProblem(ROBOT, measurement, data, base), jaxcal.make_solver("ls"))
+    base = jaxcal.internal.resolve_identified(ROBOT, measurement, "complete")
+    return jaxcal.identify(jaxcal.CalibrationProblem(ROBOT, measurement, data, base), jaxcal.internal.make_solver("ls"))
 
 
 def _predicted(flat, data, measurement):
@@ -110,7 +110,7 @@ def _predicted(flat, data, measurement):
 
 def test_least_squares_matches_jaxcal(problem_6dof, least_squares_6dof):
     measurement, data, _ = problem_6dof
-    base = jaxcal.resolve_identified(ROBOT, measurement, "complete")
+    base = jaxcal.internal.resolve_identified(ROBOT, measurement, "complete")
     ours = least_squares_6dof
     theirs = baseline.identify(
         _flat(ROBOT.nominal_parameters()),
@@ -138,7 +138,7 @@ def test_least_squares_matches_jaxcal(problem_6dof, least_squares_6dof):
 
 def test_scipy_levenberg_marquardt_matches_jaxcal_least_squares(problem_6dof, least_squares_6dof):
     measurement, data, _ = problem_6dof
-    base = jaxcal.resolve_identified(ROBOT, measurement, "complete")
+    base = jaxcal.internal.resolve_identified(ROBOT, measurement, "complete")
     params, result = baseline.least_squares_lm(
         _flat(ROBOT.nominal_parameters()),
         np.asarray(data.actuators),
@@ -164,7 +164,7 @@ def test_scipy_levenberg_marquardt_matches_jaxcal_least_squares(problem_6dof, le
 @pytest.fixture(scope="module")
 def problem_5dof():
     measurement, data, _ = workloads.calibration_problem(QUICK.poses, 5, QUICK.seed)
-    return measurement, data, jaxcal.resolve_identified(ROBOT, measurement, "complete")
+    return measurement, data, jaxcal.internal.resolve_identified(ROBOT, measurement, "complete")
 
 
 def _baseline_identify(problem, method, parameter, options):
@@ -185,7 +185,7 @@ def test_tsvd_identification_matches_jaxcal(problem_5dof):
     measurement, data, base = problem_5dof
     options = workloads.fixed_iterations(QUICK.iterations)
     problem = jaxcal.CalibrationProblem(ROBOT, measurement, data, base)
-    ours = jaxcal.identify(problem, jaxcal.make_solver("tsvd", QUICK.truncation_rank), **options)
+    ours = jaxcal.identify(problem, jaxcal.internal.make_solver("tsvd", QUICK.truncation_rank), **options)
     theirs = _baseline_identify(problem_5dof, "tsvd", QUICK.truncation_rank, options)
     assert int(ours.iterations) == theirs.iterations == QUICK.iterations
     np.testing.assert_allclose(theirs.params, _flat(ours.params), rtol=1e-6, atol=1e-10)
@@ -199,8 +199,8 @@ def test_ridge_sweep_matches_baseline_ridge(problem_5dof):
     options = workloads.fixed_iterations(QUICK.iterations)
     mus = np.logspace(-6.0, 1.0, QUICK.grid)  # the quick run's grid size: the same program
     problem = jaxcal.CalibrationProblem(ROBOT, measurement, data, base)
-    swept = jaxcal.sweep(problem, jaxcal.Ridge(jnp.asarray(mus)), **options)
-    identified = np.asarray(jax.vmap(lambda p: jaxcal.flatten_parameters(p)[0])(swept.params))
+    swept = jaxcal.sweep(problem, jaxcal.internal.Ridge(jnp.asarray(mus)), **options)
+    identified = np.asarray(jax.vmap(lambda p: jaxcal.internal.flatten_parameters(p)[0])(swept.params))
     assert np.all(np.asarray(swept.iterations) == QUICK.iterations)
     for mu, ours in zip(mus, identified):
         theirs = _baseline_identify(problem_5dof, "re", mu, options)

@@ -15,7 +15,7 @@ def calibrated(tmp_path_factory):
     robot = jaxcal.get_model("ru-pus-prs")
     params = jaxcal.perturb_parameters(robot.nominal_parameters(), jax.random.PRNGKey(3))
     path = tmp_path_factory.mktemp("export") / "params.json"
-    jaxcal.write_parameters(str(path), robot, params)
+    jaxcal.io.write_parameters(str(path), robot, params)
     return robot, params, path
 
 
@@ -27,13 +27,13 @@ def test_table_is_exact_at_nodes_and_its_error_falls_as_h_squared(calibrated):
     np.testing.assert_allclose(at_nodes, coarse.actuators, atol=1e-12)
     fine = jaxcal.compensation_table(robot, params, 9)  # half the step
     for values in ("actuators", "corrections"):
-        e5 = jaxcal.interpolation_error(robot, params, coarse, values)
-        e9 = jaxcal.interpolation_error(robot, params, fine, values)
+        e5 = jaxcal.internal.interpolation_error(robot, params, coarse, values)
+        e9 = jaxcal.internal.interpolation_error(robot, params, fine, values)
         assert e5.evaluated == e5.midpoints == 16 and e9.evaluated == 64
         assert 2.5 < e5.max_command_error / e9.max_command_error < 5.5  # O(h^2)
     # The corrections carry far less curvature than the commands.
-    corrections = jaxcal.interpolation_error(robot, params, coarse, "corrections")
-    commands = jaxcal.interpolation_error(robot, params, coarse, "actuators")
+    corrections = jaxcal.internal.interpolation_error(robot, params, coarse, "corrections")
+    commands = jaxcal.internal.interpolation_error(robot, params, coarse, "actuators")
     assert corrections.max_position_error < 0.1 * commands.max_position_error
 
 

@@ -72,13 +72,13 @@ def test_framed_pose_is_the_base_pose_seen_from_the_instrument(pose, target):
 
 def test_the_base_set_adds_the_frames_and_the_datum_fixes_what_they_duplicate():
     frames = _frames()
-    own = set(jaxcal.base_parameter_indices(ROBOT, 6))
-    assert set(jaxcal.base_parameter_indices(frames, 6)) == own | set(frames.gauge_parameters)
+    own = set(jaxcal.internal.base_parameter_indices(ROBOT, 6))
+    assert set(jaxcal.internal.base_parameter_indices(frames, 6)) == own | set(frames.gauge_parameters)
     true = frames.framed(ROBOT.nominal_parameters(), INSTRUMENT_POSE, jnp.asarray(ROBOT.measurement_point))
     measurement = jaxcal.Measurement(dof=6)
     data, ok = jaxcal.simulate_measurements(frames, true, measurement, jax.random.PRNGKey(0), 40, noise=False)
     assert bool(ok)
-    problem = jaxcal.CalibrationProblem(frames, measurement, data, reference=jaxcal.initial_alignment(frames, data, measurement))
+    problem = jaxcal.CalibrationProblem(frames, measurement, data, reference=jaxcal.internal.initial_alignment(frames, data, measurement))
     n = problem.n_identified
     assert problem.datum_rows.shape == (9, n)
     rows = np.asarray(problem.initial.jacobian)
@@ -95,13 +95,13 @@ def test_exact_data_give_the_frames_and_the_geometry_in_the_datum_frame(name, do
     robot = jaxcal.get_model(name)
     frames = _frames(robot)
     error_key, data_key = jax.random.split(jax.random.PRNGKey(seed))
-    geometry = jaxcal.datum_true_parameters(frames, jaxcal.perturb_parameters(robot.nominal_parameters(), error_key))
+    geometry = jaxcal.internal.datum_true_parameters(frames, jaxcal.perturb_parameters(robot.nominal_parameters(), error_key))
     true = frames.framed(geometry, INSTRUMENT_POSE, jnp.asarray(robot.measurement_point) + TARGET_OFFSET)
     # Exact data, stated as exact: the tracker's second stage then keeps its further directions.
     measurement = jaxcal.Measurement(dof=dof, position_std=1e-9, orientation_std=1e-9)
     data, ok = jaxcal.simulate_measurements(frames, true, measurement, data_key, 60, noise=False)
     assert bool(ok)
-    reference = jaxcal.initial_alignment(frames, data, measurement)
+    reference = jaxcal.internal.initial_alignment(frames, data, measurement)
     problem = jaxcal.CalibrationProblem(frames, measurement, data, reference=reference)
     result = jaxcal.calibrate(problem, "ls" if dof == 6 else "tsvd")
     identified = result.identification.params
@@ -126,18 +126,18 @@ def test_initial_alignment_finds_a_known_instrument_frame():
     true = frames.framed(ROBOT.nominal_parameters(), INSTRUMENT_POSE)
     measurement = jaxcal.Measurement(dof=3, tool_point=ROBOT.measurement_point)
     data, _ = jaxcal.simulate_measurements(frames, true, measurement, jax.random.PRNGKey(3), 20, noise=False)
-    start = jaxcal.initial_alignment(frames, data, measurement)
+    start = jaxcal.internal.initial_alignment(frames, data, measurement)
     np.testing.assert_allclose(start.instrument_position, INSTRUMENT_POSE[:3], atol=1e-12)
     np.testing.assert_allclose(start.instrument_angles, INSTRUMENT_POSE[3:], atol=1e-12)
     on_a_line = jnp.outer(jnp.linspace(0.0, 0.1, 20), jnp.array([1.0, 2.0, 3.0]))
     flat = jaxcal.CalibrationData(data.actuators, on_a_line)
     with pytest.raises(jaxcal.JaxcalInputError, match="lie on a line"):
-        jaxcal.initial_alignment(frames, flat, measurement)
+        jaxcal.internal.initial_alignment(frames, flat, measurement)
 
 
 def test_blunders_move_the_chosen_rows_by_their_size():
     data = jaxcal.CalibrationData(jnp.zeros((30, 3)), jnp.zeros((30, 6)))
-    moved, rows = jaxcal.plant_blunders(data, jax.random.PRNGKey(5), 4, 1e-3)
+    moved, rows = jaxcal.internal.plant_blunders(data, jax.random.PRNGKey(5), 4, 1e-3)
     rows = np.asarray(rows)
     assert len(set(rows.tolist())) == 4 and np.all(np.diff(rows) > 0)
     jumps = np.linalg.norm(np.asarray(moved.measured)[:, :3], axis=1)
@@ -153,17 +153,17 @@ def _header_file(tmp_path, lines):
 
 
 def test_the_header_declares_frame_and_point(tmp_path):
-    read = jaxcal.read_measurements
+    read = jaxcal.io.read_measurements
     assert read(_header_file(tmp_path, []), ROBOT).frames(ROBOT) == ("base", ROBOT.measurement_point, None)
     file = read(_header_file(tmp_path, ["frame: instrument", "measurement_point_m: unknown"]), ROBOT)
     assert file.frames(ROBOT) == ("instrument", None, None)
     file = read(_header_file(tmp_path, ["measurement_point_m: 0, 0, -0.12", "measurement_point_std_m: 0.002"]), ROBOT)
     assert file.frames(ROBOT) == ("base", (0.0, 0.0, -0.12), (0.002, 0.002, 0.002))
-    setup = jaxcal.measurement_setup(file, ROBOT)
+    setup = jaxcal.io.measurement_setup(file, ROBOT)
     assert isinstance(setup.manipulator, jaxcal.MeasurementFrames) and not setup.manipulator.instrument
     assert setup.prior == {"target_point.x": 0.002, "target_point.y": 0.002, "target_point.z": 0.002}
     assert setup.measurement.tool_point == (0.0, 0.0, 0.0)  # the pose carries the point
-    plain = jaxcal.measurement_setup(read(_header_file(tmp_path, []), ROBOT), ROBOT)
+    plain = jaxcal.io.measurement_setup(read(_header_file(tmp_path, []), ROBOT), ROBOT)
     assert plain.manipulator is ROBOT and plain.prior is None
 
 
@@ -209,7 +209,7 @@ def test_a_tracker_frame_campaign_finds_its_blunders_and_its_reflector(campaign,
     assert code == 0, err
     assert "instrument frame and target point identified (9 datum constraints)" in out
     result = json.loads(campaign["framed.json"].read_text())
-    lines = jaxcal.read_measurements(str(campaign["meas.csv"]), ROBOT).lines
+    lines = jaxcal.io.read_measurements(str(campaign["meas.csv"]), ROBOT).lines
     assert sorted(o["line"] for o in result["outliers"]) == sorted(lines[r - 1] for r in planted)
     frames = result["measurement_frames"]
     true_frames = truth["measurement_frames"]
@@ -257,9 +257,9 @@ def test_a_prior_names_the_frames_only_where_the_file_identifies_them(campaign, 
     out = tmp_path / "result.json"
     code, _, err = run_cli(capsys, "calibrate", campaign["clean.csv"], "--model", "3prs", "--prior", prior, "--out", out)
     assert code == 2 and "the model has no such parameter" in err and not out.exists()
-    file = jaxcal.read_measurements(str(campaign["meas.csv"]), ROBOT)
-    setup = jaxcal.measurement_setup(file, ROBOT)
-    std = jaxcal.read_prior(str(prior), setup.manipulator)
+    file = jaxcal.io.read_measurements(str(campaign["meas.csv"]), ROBOT)
+    setup = jaxcal.io.measurement_setup(file, ROBOT)
+    std = jaxcal.io.read_prior(str(prior), setup.manipulator)
     names = jaxcal.parameter_names(setup.reference)
     assert std[names.index("target_point.z")] == pytest.approx(2e-3)
     assert std[names.index("instrument_angles.gamma")] == pytest.approx(0.1)

@@ -34,20 +34,20 @@ def test_ridge_is_map_with_a_uniform_prior_in_scaled_coordinates(case):
     prior = jaxcal.CalibrationProblem(robot, measurement, data, prior=std)
     np.testing.assert_array_equal(prior.column_scale, plain.column_scale)  # the data rows' scale
     assert prior.initial.jacobian.shape == (plain.initial.jacobian.shape[0] + plain.n_identified, plain.n_identified)
-    map_estimate = jaxcal.identify(prior, jaxcal.LeastSquares())
-    ridge = jaxcal.identify(plain, jaxcal.Ridge(mu))
+    map_estimate = jaxcal.identify(prior, jaxcal.internal.LeastSquares())
+    ridge = jaxcal.identify(plain, jaxcal.internal.Ridge(mu))
     assert bool(map_estimate.converged) and bool(ridge.converged)
     np.testing.assert_allclose(map_estimate.coordinates, ridge.coordinates, atol=1e-8)
 
 
 def test_map_with_the_true_tolerances_beats_least_squares(case):
     robot, nominal, true, measurement, data = case
-    std = jaxcal.prior_standard_deviations(nominal, default={"m": 1e-4, "rad": 1e-3})
-    map_result = jaxcal.identify(jaxcal.CalibrationProblem(robot, measurement, data, prior=std), jaxcal.LeastSquares())
+    std = jaxcal.internal.prior_standard_deviations(nominal, default={"m": 1e-4, "rad": 1e-3})
+    map_result = jaxcal.identify(jaxcal.CalibrationProblem(robot, measurement, data, prior=std), jaxcal.internal.LeastSquares())
     assert bool(map_result.converged)
     # Over 8 machines (one vmapped batch, 40 poses each): the max position error over the
     # output range, MAP with the true tolerances against least squares.
-    identified = jaxcal.resolve_identified(robot, measurement, "complete")
+    identified = jaxcal.internal.resolve_identified(robot, measurement, "complete")
     grid = jaxcal.task_grid(robot, 5)
 
     def trial(key):
@@ -57,7 +57,7 @@ def test_map_with_the_true_tolerances_beats_least_squares(case):
         errors = []
         for prior in (std, None):
             fit = jaxcal.identify(jaxcal.CalibrationProblem(robot, measurement, sample, identified, prior=prior),
-                                  jaxcal.LeastSquares())
+                                  jaxcal.internal.LeastSquares())
             errors.append(jaxcal.output_errors(robot, fit.params, machine, grid).statistics().max_position_error)
         return errors[0], errors[1]
 
@@ -74,7 +74,7 @@ def test_map_with_the_true_tolerances_beats_least_squares(case):
 def test_prior_standard_deviations_later_sections_win(case):
     nominal = case[1]
     names = jaxcal.parameter_names(nominal)
-    std = jaxcal.prior_standard_deviations(
+    std = jaxcal.internal.prior_standard_deviations(
         nominal, parameters={"link_length[1]": 5e-6}, kinds={"link_length": 2e-5}, default={"m": 1e-4}
     )
     assert std[names.index("link_length[0]")] == 2e-5 and std[names.index("link_length[1]")] == 5e-6
@@ -91,7 +91,7 @@ def _prior_file(tmp_path, payload):
 def test_read_prior_units_and_refusals(tmp_path):
     robot = jaxcal.get_model("3prs")
     names = jaxcal.parameter_names(robot.nominal_parameters())
-    std = jaxcal.read_prior(_prior_file(tmp_path, {
+    std = jaxcal.io.read_prior(_prior_file(tmp_path, {
         "default": {"m": "0.1 mm", "rad": "1 mrad"}, "kinds": {"link_length": "20 um"},
         "parameters": {"link_length[0]": 1e-6, names[-1]: "0.05 mm"},
     }), robot)
@@ -112,12 +112,12 @@ def test_read_prior_units_and_refusals(tmp_path):
     }
     for message, payload in refusals.items():
         with pytest.raises(jaxcal.JaxcalInputError, match=message):
-            jaxcal.read_prior(_prior_file(tmp_path, payload), robot)
+            jaxcal.io.read_prior(_prior_file(tmp_path, payload), robot)
     # JSON allows a key twice (Python keeps the last one): a prior file may not.
     twice = tmp_path / "twice.json"
     twice.write_text('{"default": {"m": 1e-4, "m": 1e-5}}')
     with pytest.raises(jaxcal.JaxcalInputError, match="the key 'm' appears twice in one object"):
-        jaxcal.read_prior(str(twice), robot)
+        jaxcal.io.read_prior(str(twice), robot)
 
 
 def test_cli_refuses_a_prior_for_a_parameter_the_model_lacks(tmp_path, capsys):
@@ -125,7 +125,7 @@ def test_cli_refuses_a_prior_for_a_parameter_the_model_lacks(tmp_path, capsys):
     robot = jaxcal.get_model("3prs")
     measurement = jaxcal.Measurement(dof=6, tool_point=robot.measurement_point)
     data, _ = jaxcal.simulate_measurements(robot, robot.nominal_parameters(), measurement, jax.random.PRNGKey(0), 40)
-    jaxcal.write_measurements(str(meas), robot, measurement, data)
+    jaxcal.io.write_measurements(str(meas), robot, measurement, data)
     prior = _prior_file(tmp_path, {"parameters": {"leg_offset[0]": "0.1 mm"}})  # a hexapod's parameter
     out = tmp_path / "result.json"
     code, _, err = run_cli(capsys, "calibrate", meas, "--model", "3prs", "--method", "ls", "--prior", prior,

@@ -30,7 +30,7 @@ def campaign(tmp_path_factory):
     assert code == 0
     lines = clean.read_text().splitlines()
     robot = jaxcal.get_model("3prs")
-    file = jaxcal.read_measurements(str(clean), robot)
+    file = jaxcal.io.read_measurements(str(clean), robot)
     planted_lines = [file.lines[k] for k in PLANTED]
     header = next(line for line in lines if not line.startswith("#")).split(",")
     z = [i for i, c in enumerate(header) if c.startswith("z[")][0]
@@ -48,18 +48,18 @@ def campaign(tmp_path_factory):
 
 def _problem(campaign, which, robust=None):
     robot = campaign["robot"]
-    file = jaxcal.read_measurements(str(campaign[which]), robot)
+    file = jaxcal.io.read_measurements(str(campaign[which]), robot)
     return jaxcal.CalibrationProblem(robot, file.measurement(robot), file.data, robust=robust)
 
 
 def _error(campaign, params):
     robot = campaign["robot"]
-    true = jaxcal.read_parameters(str(campaign["truth"]), robot)
+    true = jaxcal.io.read_parameters(str(campaign["truth"]), robot)
     stats = jaxcal.output_errors(robot, params, true, jaxcal.task_grid(robot, 5)).statistics()
     return float(stats.max_position_error)
 
 
-SOLVERS = {"ls": jaxcal.LeastSquares(), "tsvd": jaxcal.TruncatedSVD(K)}
+SOLVERS = {"ls": jaxcal.internal.LeastSquares(), "tsvd": jaxcal.internal.TruncatedSVD(K)}
 # Each (loss, solver) pair compiles its own loop: Tukey with TSVD only, to keep the test short.
 CASES = [("huber", "ls"), ("huber", "tsvd"), ("tukey", "tsvd")]
 
@@ -73,7 +73,7 @@ def results(campaign):
             for method, solver in SOLVERS.items():
                 if (robust, method) not in CASES and robust is not None:
                     continue
-                result = jaxcal.identify(problem, solver, max_iterations=jaxcal.ROBUST_MAX_ITERATIONS)
+                result = jaxcal.identify(problem, solver, max_iterations=jaxcal.internal.ROBUST_MAX_ITERATIONS)
                 out[which, robust, method] = (problem, result)
     return out
 
@@ -87,7 +87,7 @@ def test_robust_finds_the_planted_blunders_and_keeps_the_clean_accuracy(campaign
     robust_error = _error(campaign, result.params)
     assert robust_error <= 1.2 * clean, (robust_error, clean)
     assert plain > 3 * clean  # the blunders pull the plain fit far: it degrades
-    report = jaxcal.pose_residuals(problem, result)
+    report = jaxcal.internal.pose_residuals(problem, result)
     assert report.outliers == PLANTED
     assert np.all(np.abs(report.residuals[list(PLANTED), 2] - 1e-3) < 5e-5)  # the 1 mm jump, seen as it is
 
@@ -97,7 +97,7 @@ def test_robust_equals_plain_on_clean_data_within_noise(campaign, results, robus
     plain_problem, plain = results["clean", None, method]
     problem, result = results["clean", robust, method]
     assert bool(result.converged) and bool(plain.converged)
-    assert jaxcal.pose_residuals(problem, result).outliers == ()
+    assert jaxcal.internal.pose_residuals(problem, result).outliers == ()
     # The same parameters within their standard errors (the robust fit re-weights a few poses).
     uncertainty = jaxcal.parameter_uncertainty(plain_problem, plain)
     difference = np.asarray(plain_problem.coordinates(result.params) - plain.coordinates) / np.asarray(
@@ -110,8 +110,8 @@ def test_robust_equals_plain_on_clean_data_within_noise(campaign, results, robus
 def test_robust_identification_vmaps(campaign, results):
     problem, _ = results["dirty", "huber", "ls"]
     batch = jaxcal.identify_batch(
-        jaxcal.repeat_problem(problem, 2), jaxcal.stack_solvers([SOLVERS["ls"], SOLVERS["tsvd"]]),
-        max_iterations=jaxcal.ROBUST_MAX_ITERATIONS,
+        jaxcal.internal.repeat_problem(problem, 2), jaxcal.internal.stack_solvers([SOLVERS["ls"], SOLVERS["tsvd"]]),
+        max_iterations=jaxcal.internal.ROBUST_MAX_ITERATIONS,
     )
     for i, method in enumerate(SOLVERS):
         single = results["dirty", "huber", method][1]
@@ -169,7 +169,7 @@ def test_a_rule_chooses_on_the_clean_data_over_twenty_realisations(size):
         error_key, data_key, blunder_key = jax.random.split(jax.random.PRNGKey(100 + seed), 3)
         true = jaxcal.perturb_parameters(robot.nominal_parameters(), error_key)
         data, _ = jaxcal.simulate_measurements(robot, true, measurement, data_key, 64)
-        dirty, rows = jaxcal.plant_blunders(data, blunder_key, 2, size)
+        dirty, rows = jaxcal.internal.plant_blunders(data, blunder_key, 2, size)
         clean = jaxcal.calibrate(jaxcal.CalibrationProblem(robot, measurement, data), "tsvd")
         robust = jaxcal.calibrate(jaxcal.CalibrationProblem(robot, measurement, dirty, robust="huber"), "tsvd")
         assert bool(clean.identification.converged) and bool(robust.identification.converged), seed

@@ -130,7 +130,7 @@ def test_the_well_behaved_one_and_the_built_in_instruments_pass():
 
 
 def test_a_users_instrument_is_loaded_by_name(tmp_path):
-    sensor = jaxcal.measurements.get_measurement(f"{EXAMPLES / 'my_inclinometer.py'}:Inclinometer")
+    sensor = jaxcal.io.get_measurement(f"{EXAMPLES / 'my_inclinometer.py'}:Inclinometer")
     assert sensor.component_names == ("tilt_x", "tilt_y")
     for name, message in [
         (f"{EXAMPLES / 'my_inclinometer.py'}:Nope", "has no class 'Nope' (measurements there: Inclinometer)"),
@@ -139,4 +139,4 @@ def test_a_users_instrument_is_loaded_by_name(tmp_path):
         ("inclinometer", "path/to/instrument.py:ClassName"),
     ]:
         with pytest.raises(jaxcal.JaxcalInputError, match=message.replace("(", r"\(").replace(")", r"\)")):
-            jaxcal.measurements.get_measurement(name)
+            jaxcal.io.get_measurement(name)

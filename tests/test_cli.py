@@ -36,7 +36,7 @@ def test_fk_prints_the_pose_and_agrees_with_the_library(capsys):
     assert payload["converged"] is True
     manipulator = jaxcal.ThreePRS()
     fk = jaxcal.forward_kinematics(manipulator, manipulator.nominal_parameters(), jnp.array([0.1, 0.12, 0.11]))
-    np.testing.assert_allclose([payload["pose"][k] for k in jaxcal.POSE_COMPONENT_NAMES], fk.pose, atol=1e-15)
+    np.testing.assert_allclose([payload["pose"][k] for k in jaxcal.internal.POSE_COMPONENT_NAMES], fk.pose, atol=1e-15)
     assert payload["units"]["gamma"] == "rad"
 
 

@@ -56,14 +56,17 @@ def _with_truth(files, tmp_path, name, value, raw=None):
 
 
 def test_the_exit_codes_are_documented_in_one_place_and_match_the_cli():
-    with open(os.path.join(ROOT, "README.md")) as handle:
-        readme = handle.read()
-    section = readme.split("### Exit status", 1)[1].split("\n#", 1)[0]
+    # The contract's table is on the site's command-line page, docs/cli.md, and nowhere else.
+    with open(os.path.join(ROOT, "docs", "cli.md")) as handle:
+        page = handle.read()
+    assert re.findall(r"^#+ Exit status$", page, re.MULTILINE) == ["## Exit status"] and "Exit status:" not in page
+    section = page.split("\n## Exit status\n", 1)[1].split("\n#", 1)[0]
     documented = {int(m) for m in re.findall(r"^\| (\d+) \|", section, re.MULTILINE)}
     cli = jaxcal.cli
     assert documented == {cli.EXIT_OK, cli.EXIT_FAILED, cli.EXIT_BAD_INPUT, cli.EXIT_INTERRUPTED,
                           cli.EXIT_BROKEN_PIPE, cli.EXIT_INTERNAL} == {0, 1, 2, 130, 141, 70}
-    assert readme.count("### Exit status") == 1 and "Exit status:" not in readme
+    with open(os.path.join(ROOT, "README.md")) as handle:
+        assert not re.search(r"^\| (0|1|2|70|130|141) \|", handle.read(), re.MULTILINE)
     for code in documented:
         assert f"- {code}:" in cli.__doc__
 
@@ -133,7 +136,7 @@ def test_ctrl_c_while_a_file_is_written_leaves_no_partial_file(capsys, monkeypat
     def interrupted(*args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(jaxcal._io.os, "replace", interrupted)
+    monkeypatch.setattr(jaxcal.io.files.os, "replace", interrupted)
     out = tmp_path / "commands.csv"
     code, _, err = run(capsys, "compensate", "--model", "3prs", "--params", files["truth"],
                        "--targets", files["targets"], "--out", out)
@@ -241,8 +244,9 @@ DIRECTORY_CASES = {
 @pytest.fixture
 def no_computation(monkeypatch):
     """Any computation fails the test: the checks must come first."""
-    for name in ("simulate_measurements", "calibrate", "inverse_kinematics", "read_measurements"):
+    for name in ("simulate_measurements", "calibrate", "inverse_kinematics"):
         monkeypatch.setattr(jaxcal, name, lambda *a, **k: pytest.fail("computed before checking the output"))
+    monkeypatch.setattr(jaxcal.io, "read_measurements", lambda *a, **k: pytest.fail("read before checking the output"))
     monkeypatch.setattr(jaxcal.study, "reproduce", lambda *a, **k: pytest.fail("computed before checking"))
 
 
@@ -378,8 +382,8 @@ def test_an_interrupted_reproduce_leaves_the_earlier_run_and_nothing_else(capsys
 def test_a_byte_order_mark_is_accepted(capsys, files, tmp_path):
     bom = tmp_path / "bom.csv"
     bom.write_bytes(b"\xef\xbb\xbf" + files["meas"].read_bytes())
-    plain = jaxcal.read_measurements(str(files["meas"]), jaxcal.ThreePRS())
-    marked = jaxcal.read_measurements(str(bom), jaxcal.ThreePRS())
+    plain = jaxcal.io.read_measurements(str(files["meas"]), jaxcal.ThreePRS())
+    marked = jaxcal.io.read_measurements(str(bom), jaxcal.ThreePRS())
     assert (marked.data.measured == plain.data.measured).all() and marked.metadata == plain.metadata
     code, _, err = run(capsys, "calibrate", bom, "--model", "3prs", "--out", tmp_path / "result.json")
     assert code == 0, err
@@ -472,7 +476,7 @@ def test_a_diverged_run_writes_strict_json_and_no_warnings(capsys, files, tmp_pa
 
 
 def test_json_text_writes_null_for_non_finite_numbers_and_lists_them():
-    text = jaxcal._io.json_text({"a": float("nan"), "b": [1.0, float("inf")], "c": {"d": -float("inf")}, "e": 2})
+    text = jaxcal.io.files.json_text({"a": float("nan"), "b": [1.0, float("inf")], "c": {"d": -float("inf")}, "e": 2})
     payload = json.loads(text, parse_constant=lambda token: pytest.fail(token))
     assert payload == {"a": None, "b": [1.0, None], "c": {"d": None}, "e": 2,
                        "non_finite_values": ["a", "b[1]", "c.d"]}
@@ -508,7 +512,7 @@ def test_identifiability_with_fewer_rows_than_parameters_names_the_row_cap(capsy
     assert "3 poses x 6 components = 18 rows, fewer than the 36 parameters: the rows cap the rank at 18" in out
 
 
-# 6. Text output agrees with the README; CSV columns are unique; no Sphinx markup in --help.
+# 6. Text output agrees with the docs (docs/cli.md); CSV columns are unique; no Sphinx markup in --help.
 
 
 def test_params_prints_the_stroke_and_the_output_range(capsys):
@@ -525,11 +529,11 @@ def test_identifiability_prints_the_singular_values(capsys):
     assert len(line.split(":", 1)[1].split()) == 36
 
 
-def test_the_readme_says_what_the_text_output_shows():
-    with open(os.path.join(ROOT, "README.md")) as handle:
-        readme = handle.read()
-    assert "| `jaxcal params --model M` | the nominal geometric parameters, names and units, stroke and output range |" in readme
-    assert "singular values, condition number; the set `calibrate` identifies" in readme
+def test_the_docs_say_what_the_text_output_shows():
+    with open(os.path.join(ROOT, "docs", "cli.md")) as handle:
+        page = handle.read()
+    assert "| `jaxcal params --model M` | the nominal geometric parameters, names and units, stroke and output range |" in page
+    assert "singular values, condition number; the set `calibrate` identifies" in page
 
 
 def test_commands_csv_has_unique_columns(capsys, files, tmp_path):

@@ -1,4 +1,5 @@
-"""jaxcal.configure(): what it sets, and the XLA setting it must not set."""
+"""jaxcal.configure() (precision) and jaxcal.internal.limit_threads() (jaxlib 0.10's workaround):
+what each sets, and the XLA setting neither must set."""
 
 import json
 import os
@@ -16,6 +17,7 @@ _PRODUCT_TWICE = textwrap.dedent(
     import json, sys
     import numpy as np
     import jaxcal
+    limited = jaxcal.internal.limit_threads(force=sys.argv[1] == "force") if sys.argv[1] != "none" else False
     jaxcal.configure()
     import jax
     V = np.random.default_rng(1).standard_normal((3, 33))
@@ -23,7 +25,7 @@ _PRODUCT_TWICE = textwrap.dedent(
     twice = jax.jit(jax.vmap(lambda v, A: (lambda s: (s, s))(A.T @ v), in_axes=(0, None)))
     first, second = twice(V, A)
     expected = V @ A
-    print(json.dumps({"x64": bool(jax.config.jax_enable_x64),
+    print(json.dumps({"x64": bool(jax.config.jax_enable_x64), "limited": limited,
                       "openblas": __import__("os").environ.get("OPENBLAS_NUM_THREADS"),
                       "nproc": __import__("os").environ.get("NPROC"),
                       "error": float(max(np.abs(np.asarray(first) - expected).max(),
@@ -32,20 +34,38 @@ _PRODUCT_TWICE = textwrap.dedent(
 )
 
 
-def _run(env_extra=None):
+def _run(env_extra=None, threads="force"):
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "OPENBLAS_NUM_THREADS", "NPROC")}
     env.update(env_extra or {})
-    done = subprocess.run([sys.executable, "-c", _PRODUCT_TWICE], capture_output=True, text=True, env=env, cwd=ROOT)
+    done = subprocess.run([sys.executable, "-c", _PRODUCT_TWICE, threads], capture_output=True, text=True, env=env,
+                          cwd=ROOT)
     assert done.returncode == 0, done.stderr
     import json
 
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def test_configure_sets_float64_and_one_openblas_thread_and_keeps_products_right():
-    result = _run()
-    assert result["x64"] is True and result["openblas"] == "1" and result["nproc"] == "1"
+def test_limit_threads_sets_one_xla_and_one_openblas_thread_and_keeps_products_right():
+    result = _run(threads="force")
+    assert result["x64"] is True and result["limited"] is True
+    assert result["openblas"] == "1" and result["nproc"] == "1"
     assert result["error"] < 1e-12
+
+
+def test_configure_sets_float64_and_nothing_else():
+    result = _run(threads="none")
+    assert result["x64"] is True and result["openblas"] is None and result["nproc"] is None
+    assert result["error"] < 1e-12
+
+
+def test_the_thread_limit_is_gated_on_the_jaxlib_series_that_needs_it():
+    from jaxcal._core.threads import needs_thread_limit
+
+    assert needs_thread_limit("0.10.2") and needs_thread_limit("0.10.0")
+    assert not needs_thread_limit("0.11.0") and not needs_thread_limit("0.4.38")
+    result = _run(threads="auto")  # the installed jaxlib decides
+    assert result["limited"] is needs_thread_limit()
+    assert (result["nproc"] == "1") is needs_thread_limit()
 
 
 def test_the_xla_flag_configure_avoids_still_breaks_that_product():
@@ -107,7 +127,7 @@ def test_the_cache_directory_the_command_chooses(monkeypatch, tmp_path, capsys):
     import jaxcal.cli
 
     chosen = []
-    monkeypatch.setattr(jaxcal, "enable_compilation_cache", chosen.append)
+    monkeypatch.setattr(jaxcal.internal, "enable_compilation_cache", chosen.append)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.delenv("JAXCAL_CACHE_DIR", raising=False)
     jaxcal.cli._configure_process()
@@ -123,7 +143,7 @@ def test_the_cache_directory_the_command_chooses(monkeypatch, tmp_path, capsys):
     def unusable(directory):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(jaxcal, "enable_compilation_cache", unusable)
+    monkeypatch.setattr(jaxcal.internal, "enable_compilation_cache", unusable)
     monkeypatch.setenv("JAXCAL_CACHE_DIR", str(tmp_path / "locked"))
     jaxcal.cli._configure_process()  # a warning, not a failure
     assert "warning: no compilation cache" in capsys.readouterr().err

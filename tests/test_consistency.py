@@ -88,13 +88,13 @@ def test_the_first_stage_posed_in_the_second_stages_coordinates_is_the_first_set
     # the same iterates as TSVD on the 29 themselves (to rounding), those 6 held at their
     # reference, and the same stopping point.
     problem, _ = _exact_case("ru-pus-prs", 6, 0)
-    direct = jaxcal.identify(problem, jaxcal.TruncatedSVD(problem.numerical_rank()))
+    direct = jaxcal.identify(problem, jaxcal.internal.TruncatedSVD(problem.numerical_rank()))
     first = jaxcal.second_stage(problem).first_stage
     assert first.coordinates.shape == (35,) and int(first.iterations) == int(direct.iterations)
-    assert str(jaxcal.status_names(first.status)) == str(jaxcal.status_names(direct.status))
-    moved, _ = jaxcal.flatten_parameters(first.params)
-    alone, _ = jaxcal.flatten_parameters(direct.params)
-    reference, _ = jaxcal.flatten_parameters(problem.reference)
+    assert str(jaxcal.internal.status_names(first.status)) == str(jaxcal.internal.status_names(direct.status))
+    moved, _ = jaxcal.internal.flatten_parameters(first.params)
+    alone, _ = jaxcal.internal.flatten_parameters(direct.params)
+    reference, _ = jaxcal.internal.flatten_parameters(problem.reference)
     np.testing.assert_allclose(moved, alone, rtol=0, atol=1e-12)  # m and rad
     left_out = [i for i in problem.second_stage if i not in problem.identified]
     np.testing.assert_allclose(np.asarray(moved)[left_out], np.asarray(reference)[left_out], rtol=0, atol=1e-15)
@@ -131,10 +131,10 @@ def test_five_dof_least_squares_on_the_tracker_warns_of_what_it_cannot_see(seed)
 def test_unseen_directions_name_the_combination_that_has_their_effect():
     problem, _ = _exact_case("ru-pus-prs", 5, 0)
     staged = jaxcal.second_stage(problem).problem
-    unseen = jaxcal.unseen_directions(staged)
+    unseen = jaxcal.internal.unseen_directions(staged)
     assert len(unseen) == staged.n_identified - int(staged.numerical_rank()) >= 1
     assert all("(" in item and ")" in item for item in unseen)
-    assert jaxcal.unseen_directions(_exact_case("3prs", 6, 0)[0]) == []
+    assert jaxcal.internal.unseen_directions(_exact_case("3prs", 6, 0)[0]) == []
     np.testing.assert_equal(len(unseen), len(set(unseen)))
 
 

@@ -72,7 +72,7 @@ def test_derivative_of_the_identification_jacobian_in_the_parameters(name):
     # derivative along a random parameter direction against central differences.
     manipulator, params, _, q = _setup(name)
     measurement = jaxcal.Measurement(dof=6)
-    flat, unflatten = jaxcal.flatten_parameters(params)
+    flat, unflatten = jaxcal.internal.flatten_parameters(params)
     direction = jax.random.normal(jax.random.PRNGKey(7), flat.shape) * 1e-3
 
     def jacobian_along(t):
@@ -97,7 +97,7 @@ def test_reverse_mode_in_the_parameters_matches_forward_mode(name):
         ik = jaxcal.inverse_kinematics(manipulator, p, task)
         return jnp.sum(fk.pose**2) + jnp.sum(ik.actuators**2)
 
-    flat, unflatten = jaxcal.flatten_parameters(params)
+    flat, unflatten = jaxcal.internal.flatten_parameters(params)
     grad_reverse = jax.grad(lambda f: height_error(unflatten(f)))(flat)
     grad_forward = jax.jacfwd(lambda f: height_error(unflatten(f)))(flat)
     np.testing.assert_allclose(grad_reverse, grad_forward, rtol=1e-10, atol=1e-13)

@@ -38,7 +38,7 @@ def _numpy_reference(robot, problem, tasks):
     and the predicted error from them with NumPy (explicit inverse, covariance propagation)."""
     measurement = problem.measurement
     params = robot.nominal_parameters()
-    flat, unflatten = jaxcal.flatten_parameters(params)
+    flat, unflatten = jaxcal.internal.flatten_parameters(params)
     flat = np.asarray(flat)
     index = problem.identified
     weights = np.asarray(measurement.weights)
@@ -64,7 +64,7 @@ def _numpy_reference(robot, problem, tasks):
 
     def frame(p):
         fk = jaxcal.forward_kinematics(robot, unflatten(p), target_q)
-        rotation = jax.vmap(jaxcal.rotation_from_angles)(fk.pose[:, 3:])
+        rotation = jax.vmap(jaxcal.internal.rotation_from_angles)(fk.pose[:, 3:])
         return jnp.concatenate([fk.pose[:, :3] + rotation @ point, rotation[:, :, 2]], axis=-1)
 
     task_jacobian = _central_jacobian(frame, flat, index, step) / scale  # (M, 6, n), scaled

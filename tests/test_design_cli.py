@@ -101,7 +101,7 @@ def test_design_poses_under_a_campaigns_constraints(tmp_path, capsys):
                                 "--visible", f"{sight}:visible", "--starts", 2, "--out", out, "--json")
     assert code == 0, err
     robot = jaxcal.get_model("3prs")
-    tasks, metadata = design.read_plan(str(out), robot)
+    tasks, metadata = jaxcal.io.read_plan(str(out), robot)
     assert metadata["min_separation"] == "0.2" and metadata["include"] == str(home)
     np.testing.assert_allclose(tasks[0], [-0.33, 0.0, 0.0], atol=1e-15)
     problem = design.design_problem(robot, dof=5)
@@ -122,7 +122,7 @@ def test_design_poses_under_a_campaigns_constraints(tmp_path, capsys):
     code, _, err = run_cli(capsys, "design", "poses", "--model", "3prs", "--dof", "5", "--poses", 8, "--starts", 2,
                            "--holdout", 3, "--holdout-out", held, "--out", tmp_path / "plan2.csv")
     assert code == 0, err
-    held_tasks, held_metadata = design.read_plan(str(held), robot)
+    held_tasks, held_metadata = jaxcal.io.read_plan(str(held), robot)
     assert held_tasks.shape == (3, 3) and "held-out" in held_metadata["role"]
     code, _, err = run_cli(capsys, "design", "poses", "--model", "3prs", "--dof", "5", "--poses", 8, "--holdout", 3,
                            "--out", tmp_path / "plan3.csv")
@@ -154,7 +154,7 @@ def test_design_next_plans_the_following_poses(tmp_path, capsys):
     payload = json.loads(stdout)
     assert payload["measured_poses"] == 6 and payload["poses"] == 4
     assert payload["predicted_max_position_m"]["with_next"] < payload["predicted_max_position_m"]["measured"]
-    tasks, metadata = design.read_plan(str(out), jaxcal.get_model("3prs"))
+    tasks, metadata = jaxcal.io.read_plan(str(out), jaxcal.get_model("3prs"))
     assert tasks.shape == (4, 3) and metadata["after"] == str(measured) and metadata["dof"] == "5"
     # The plan goes on to simulate --plan; the input is never overwritten.
     code, _, err = run_cli(capsys, "simulate", "--model", "3prs", "--plan", out, "--seed", 4,

@@ -18,7 +18,7 @@ def problem():
 
 def _feasible(robot, tasks):
     ik = jaxcal.inverse_kinematics(robot, robot.nominal_parameters(), tasks)
-    return bool(jnp.all(jaxcal.within_output_range(robot, tasks) & ik.converged & ik.within_stroke))
+    return bool(jnp.all(jaxcal.internal.within_output_range(robot, tasks) & ik.converged & ik.within_stroke))
 
 
 @pytest.mark.parametrize("criterion", ["o1", "error"])

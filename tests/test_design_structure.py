@@ -73,7 +73,7 @@ def test_the_hexapods_design_dimensions_are_differentiable():
     values = np.array([getattr(robot, n) for n in names], dtype=np.float64)
 
     def flat(v):
-        return jaxcal.flatten_parameters(design.with_dimensions(robot, names, v).nominal_parameters())[0]
+        return jaxcal.internal.flatten_parameters(design.with_dimensions(robot, names, v).nominal_parameters())[0]
 
     derivative = np.asarray(jax.jacfwd(flat)(jnp.asarray(values)))
     for i in range(len(names)):

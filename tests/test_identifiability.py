@@ -141,10 +141,10 @@ def test_the_shipped_base_sets_are_the_computed_ones(name, monkeypatch):
     # The base sets a built-in model ships (so that a first calibration need not find them)
     # are found again here from the Jacobians at 50 random poses, with the shipped table out
     # of the way; a change of a model's geometry or of the selection that moves them fails.
-    from jaxcal import _identifiability
+    from jaxcal._identification import identifiability as _identifiability
 
     model = jaxcal.get_model(name)
-    assert jaxcal.base_parameter_indices(model, 6) == _identifiability.shipped_base_set(model, "nominal", 6, 50, 0)
+    assert jaxcal.internal.base_parameter_indices(model, 6) == _identifiability.shipped_base_set(model, "nominal", 6, 50, 0)
     monkeypatch.setattr(_identifiability, "shipped_base_set", lambda *args: None)
     compute_nominal = _identifiability.base_parameter_indices.__wrapped__
     compute_generic = _identifiability.generic_base_indices.__wrapped__
@@ -160,7 +160,7 @@ def test_the_shipped_base_sets_are_the_computed_ones(name, monkeypatch):
 def test_a_model_off_its_default_geometry_has_its_base_sets_computed():
     # The shipped table holds for the default instance only: a 3-PRS built with other rails
     # has its sets computed (shipped_base_set declines it).
-    from jaxcal import _identifiability
+    from jaxcal._identification import identifiability as _identifiability
 
     other = jaxcal.ThreePRS(rail_spacing=2.0)
     assert _identifiability.shipped_base_set(other, "nominal", 6, 50, 0) is None

@@ -10,7 +10,7 @@ import pytest
 from conftest import MODEL_NAMES
 
 import jaxcal
-from jaxcal._parameter_choice import holdout_mask, spectral_curves
+from jaxcal._calibration.parameter_choice import holdout_mask, spectral_curves
 
 N_POSES = 40
 
@@ -22,8 +22,8 @@ def _case(name, dof, seed, noise=True, only=None):
     nominal = manipulator.nominal_parameters()
     true = jaxcal.perturb_parameters(nominal, jax.random.PRNGKey(seed))
     if only is not None:  # errors on the flat entries `only`, none elsewhere
-        flat_true, unflatten = jaxcal.flatten_parameters(true)
-        flat_nominal, _ = jaxcal.flatten_parameters(nominal)
+        flat_true, unflatten = jaxcal.internal.flatten_parameters(true)
+        flat_nominal, _ = jaxcal.internal.flatten_parameters(nominal)
         keep = jnp.zeros(flat_true.shape, bool).at[jnp.asarray(only)].set(True)
         true = unflatten(jnp.where(keep, flat_true, flat_nominal))
     measurement = jaxcal.Measurement(dof=dof, tool_point=manipulator.measurement_point)
@@ -54,7 +54,7 @@ def _calibrated_cut_ninety_percent(case, method, rule="gcv"):
 
 
 def _flat(params):
-    return np.asarray(jaxcal.flatten_parameters(params)[0])
+    return np.asarray(jaxcal.internal.flatten_parameters(params)[0])
 
 
 def _entry(tree, i):
@@ -67,7 +67,7 @@ def test_noise_free_least_squares_recovers_the_truth(name):
     # them. The tracker gets errors on its nominal base set only, so that one stage suffices
     # and the identified values can be compared; test_consistency.py puts errors everywhere.
     manipulator = jaxcal.get_model(name)
-    only = None if name == "3prs" else jaxcal.base_parameter_indices(manipulator, 6)
+    only = None if name == "3prs" else jaxcal.internal.base_parameter_indices(manipulator, 6)
     problem, true, targets, _ = _case(name, 6, 1, noise=False, only=only)
     identification = jaxcal.calibrate(problem, method="ls").identification
     assert bool(identification.converged)
@@ -97,7 +97,7 @@ def test_five_dof_least_squares_on_the_three_prs_is_reported_as_failed():
     problem, _, _, _ = _case("3prs", 5, 3)
     identification = jaxcal.calibrate(problem, method="ls").identification
     assert not bool(identification.converged)
-    assert str(jaxcal.status_names(identification.status)) in ("max_iterations", "diverged", "kinematics_failed")
+    assert str(jaxcal.internal.status_names(identification.status)) in ("max_iterations", "diverged", "kinematics_failed")
     assert float(identification.initial.condition_number) > 1e12  # the rank deficiency, reported
     # Whatever it reports, the parameters handed back are finite, and explain the data at
     # least as well as the start did (the best iterate).
@@ -124,10 +124,10 @@ def test_sweep_equals_the_loop():
     problem, _, _, _ = _case("3prs", 5, 5)
     options = dict(step_tolerance=1e-12, max_iterations=40)
     for method, grid in (("re", jnp.array([1e-9, 1e-6, 1e-3])), ("tsvd", jnp.array([20, 26, 32]))):
-        swept = jaxcal.sweep(problem, jaxcal.make_solver(method, grid), **options)
+        swept = jaxcal.sweep(problem, jaxcal.internal.make_solver(method, grid), **options)
         for i in range(grid.shape[0]):
-            single = jaxcal.identify(problem, jaxcal.make_solver(method, grid[i]), **options)
-            assert jaxcal.status_names(swept.status)[i] == str(jaxcal.status_names(single.status)) == "converged"
+            single = jaxcal.identify(problem, jaxcal.internal.make_solver(method, grid[i]), **options)
+            assert jaxcal.internal.status_names(swept.status)[i] == str(jaxcal.internal.status_names(single.status)) == "converged"
             np.testing.assert_allclose(_flat(_entry(swept.params, i)), _flat(single.params), rtol=0, atol=3e-12)
             np.testing.assert_allclose(swept.final_residual_norm[i], single.final_residual_norm, rtol=1e-10)
 
@@ -137,7 +137,7 @@ def _same_identification(traced, host):
     patterns of the histories; the numbers to rounding (as amplified by least squares' normal
     equations: the 3-PRS's parameters agree to 3e-13 m or rad by LS, 3e-15 by RE, exactly by
     TSVD, when measured)."""
-    np.testing.assert_array_equal(jaxcal.status_names(traced.status), jaxcal.status_names(host.status))
+    np.testing.assert_array_equal(jaxcal.internal.status_names(traced.status), jaxcal.internal.status_names(host.status))
     np.testing.assert_array_equal(np.asarray(traced.iterations), np.asarray(host.iterations))
     for field in ("residual_history", "final_residual_norm", "pose_weights"):
         np.testing.assert_allclose(getattr(traced, field), getattr(host, field), rtol=1e-8, err_msg=field)
@@ -146,13 +146,13 @@ def _same_identification(traced, host):
     scale = np.max(np.abs(np.asarray(host.coordinates)))
     np.testing.assert_allclose(traced.coordinates, host.coordinates, rtol=1e-8, atol=1e-9 * scale)
     np.testing.assert_allclose(
-        np.asarray(jaxcal.flatten_parameters(traced.params)[0]), np.asarray(jaxcal.flatten_parameters(host.params)[0]),
+        np.asarray(jaxcal.internal.flatten_parameters(traced.params)[0]), np.asarray(jaxcal.internal.flatten_parameters(host.params)[0]),
         rtol=0, atol=1e-12,
     )
     np.testing.assert_allclose(traced.final.singular_values, host.final.singular_values, rtol=1e-8)
 
 
-@pytest.mark.parametrize("solver", [jaxcal.LeastSquares(), jaxcal.Ridge(1e-6), jaxcal.TruncatedSVD(30)], ids=str)
+@pytest.mark.parametrize("solver", [jaxcal.internal.LeastSquares(), jaxcal.internal.Ridge(1e-6), jaxcal.internal.TruncatedSVD(30)], ids=str)
 def test_identify_under_jit_equals_the_host_loop(solver):
     # Called directly, identify loops on the host around the problem's Jacobian program; under
     # jit it is one lax.while_loop. The same iterates, so the same everything.
@@ -166,28 +166,28 @@ def test_the_host_loop_equals_the_traced_one_where_it_fails_robust_and_batched()
     data = problem.data
     scatter = 0.3 * jax.random.normal(jax.random.PRNGKey(0), data.measured.shape)
     wrecked = problem.with_data(jaxcal.CalibrationData(data.actuators, data.measured + scatter))
-    ls = jaxcal.LeastSquares()
+    ls = jaxcal.internal.LeastSquares()
     _same_identification(jax.jit(jaxcal.identify)(wrecked, ls), jaxcal.identify(wrecked, ls))
     # Stopped at max_iterations (the best iterate handed back).
     short = functools.partial(jaxcal.identify, max_iterations=2, step_tolerance=0.0)
-    _same_identification(jax.jit(short)(problem, jaxcal.TruncatedSVD(33)), short(problem, jaxcal.TruncatedSVD(33)))
+    _same_identification(jax.jit(short)(problem, jaxcal.internal.TruncatedSVD(33)), short(problem, jaxcal.internal.TruncatedSVD(33)))
     # A robust loss: the re-weighting steps inside the updates.
     robust = jaxcal.CalibrationProblem(problem.manipulator, problem.measurement, problem.data, robust="huber")
-    tsvd = jaxcal.TruncatedSVD(33)
+    tsvd = jaxcal.internal.TruncatedSVD(33)
     _same_identification(jax.jit(jaxcal.identify)(robust, tsvd), jaxcal.identify(robust, tsvd))
     # A batch whose lanes stop at different updates, and a sweep.
-    problems = jaxcal.stack_problems([problem, wrecked, problem])
-    solvers = jaxcal.stack_solvers([jaxcal.TruncatedSVD(30), ls, jaxcal.Ridge(1e-3)])
+    problems = jaxcal.internal.stack_problems([problem, wrecked, problem])
+    solvers = jaxcal.internal.stack_solvers([jaxcal.internal.TruncatedSVD(30), ls, jaxcal.internal.Ridge(1e-3)])
     _same_identification(eqx.filter_jit(jaxcal.identify_batch)(problems, solvers), jaxcal.identify_batch(problems, solvers))
-    grid = jaxcal.Ridge(jnp.asarray([1e-8, 1e-4, 1.0]))
+    grid = jaxcal.internal.Ridge(jnp.asarray([1e-8, 1e-4, 1.0]))
     _same_identification(eqx.filter_jit(jaxcal.sweep)(problem, grid), jaxcal.sweep(problem, grid))
 
 
 def test_monte_carlo_over_keys_equals_the_loop():
     manipulator = jaxcal.ThreePRS()
     measurement = jaxcal.Measurement(dof=6, tool_point=manipulator.measurement_point)
-    identified = jaxcal.resolve_identified(manipulator, measurement, "complete")
-    solver = jaxcal.TruncatedSVD(len(identified))
+    identified = jaxcal.internal.resolve_identified(manipulator, measurement, "complete")
+    solver = jaxcal.internal.TruncatedSVD(len(identified))
 
     def trial(key):
         error_key, data_key = jax.random.split(key)
@@ -210,14 +210,14 @@ def test_divergence_is_reported_with_the_starting_parameters():
     data = problem.data
     scatter = 0.3 * jax.random.normal(jax.random.PRNGKey(0), data.measured.shape)
     wrecked = problem.with_data(jaxcal.CalibrationData(data.actuators, data.measured + scatter))
-    result = jaxcal.identify(wrecked, jaxcal.LeastSquares())
+    result = jaxcal.identify(wrecked, jaxcal.internal.LeastSquares())
     assert bool(result.diverged) and not bool(result.converged)
-    assert str(jaxcal.status_names(result.status)) in ("diverged", "kinematics_failed")
+    assert str(jaxcal.internal.status_names(result.status)) in ("diverged", "kinematics_failed")
     np.testing.assert_array_equal(_flat(result.params), _flat(problem.manipulator.nominal_parameters()))
     assert int(result.iterations) == 0
     np.testing.assert_allclose(result.final_residual_norm, result.initial_residual_norm)
     with pytest.raises(jaxcal.IdentificationError, match="ended with (diverged|kinematics_failed)") as raised:
-        jaxcal.identify(wrecked, jaxcal.LeastSquares(), throw=True)
+        jaxcal.identify(wrecked, jaxcal.internal.LeastSquares(), throw=True)
     assert raised.value.result is not None and not bool(raised.value.result.converged)
 
 
@@ -228,23 +228,23 @@ def test_throw_works_under_jit_and_vmap():
     data = problem.data
     scatter = 0.3 * jax.random.normal(jax.random.PRNGKey(0), data.measured.shape)
     wrecked = problem.with_data(jaxcal.CalibrationData(data.actuators, data.measured + scatter))
-    run = jax.jit(lambda p: jaxcal.identify(p, jaxcal.LeastSquares(), throw=True).final_residual_norm)
-    np.testing.assert_allclose(run(problem), jaxcal.identify(problem, jaxcal.LeastSquares()).final_residual_norm,
+    run = jax.jit(lambda p: jaxcal.identify(p, jaxcal.internal.LeastSquares(), throw=True).final_residual_norm)
+    np.testing.assert_allclose(run(problem), jaxcal.identify(problem, jaxcal.internal.LeastSquares()).final_residual_norm,
                                rtol=1e-10)
     with pytest.raises(Exception, match="identification did not converge"):
         jax.block_until_ready(run(wrecked))
     # Under vmap too: one failed entry of the batch raises.
-    batched = jax.jit(jax.vmap(lambda p: jaxcal.identify(p, jaxcal.LeastSquares(), throw=True).converged))
+    batched = jax.jit(jax.vmap(lambda p: jaxcal.identify(p, jaxcal.internal.LeastSquares(), throw=True).converged))
     with pytest.raises(Exception, match="identification did not converge"):
-        jax.block_until_ready(batched(jaxcal.stack_problems([problem, wrecked])))
+        jax.block_until_ready(batched(jaxcal.internal.stack_problems([problem, wrecked])))
 
 
 def test_a_failed_identification_returns_its_best_iterate():
     # Two updates only: the iteration stops at max_iterations, and what it hands back is the
     # iterate of smallest residual norm, whose norm the history records.
     problem, _, _, _ = _case("3prs", 6, 7)
-    result = jaxcal.identify(problem, jaxcal.TruncatedSVD(33), max_iterations=2, step_tolerance=0.0)
-    assert str(jaxcal.status_names(result.status)) == "max_iterations"
+    result = jaxcal.identify(problem, jaxcal.internal.TruncatedSVD(33), max_iterations=2, step_tolerance=0.0)
+    assert str(jaxcal.internal.status_names(result.status)) == "max_iterations"
     history = np.asarray(result.residual_history)
     assert float(result.final_residual_norm) == pytest.approx(np.nanmin(history), rel=1e-12)
     check = problem.linearise(problem.coordinates(result.params))
@@ -255,7 +255,7 @@ def test_a_failed_identification_returns_its_best_iterate():
 
 def test_history_records_every_iteration():
     problem, _, _, _ = _case("3prs", 6, 7)
-    result = jaxcal.identify(problem, jaxcal.TruncatedSVD(33), max_iterations=12)
+    result = jaxcal.identify(problem, jaxcal.internal.TruncatedSVD(33), max_iterations=12)
     n = int(result.iterations)
     assert 1 <= n < 12 and bool(result.converged)
     history = np.asarray(result.residual_history)
@@ -291,12 +291,12 @@ def test_bad_calibration_arguments_are_named():
 
 def test_one_batch_of_mixed_solvers_equals_separate_identifications():
     problem, _, _, _ = _case("3prs", 6, 10)
-    solvers = [jaxcal.LeastSquares(), jaxcal.Ridge(1e-6), jaxcal.TruncatedSVD(30)]
-    batch = jaxcal.identify_batch(jaxcal.repeat_problem(problem, 3), jaxcal.stack_solvers(solvers))
+    solvers = [jaxcal.internal.LeastSquares(), jaxcal.internal.Ridge(1e-6), jaxcal.internal.TruncatedSVD(30)]
+    batch = jaxcal.identify_batch(jaxcal.internal.repeat_problem(problem, 3), jaxcal.internal.stack_solvers(solvers))
     for i, solver in enumerate(solvers):
         single = jaxcal.identify(problem, solver)
         np.testing.assert_allclose(_flat(_entry(batch.params, i)), _flat(single.params), rtol=0, atol=1e-12)
-        assert jaxcal.status_names(batch.status)[i] == str(jaxcal.status_names(single.status)) == "converged"
+        assert jaxcal.internal.status_names(batch.status)[i] == str(jaxcal.internal.status_names(single.status)) == "converged"
         assert int(batch.iterations[i]) == int(single.iterations)
 
 
@@ -305,20 +305,20 @@ def test_a_batch_run_in_chunks_equals_the_batch_in_one_call():
     # Least squares diverges on this 5-DOF problem, so the chunks stop after different numbers
     # of updates; every entry must still be what the one-call batch gives.
     problem, _, _, _ = _case("3prs", 5, 10)
-    solvers = jaxcal.stack_solvers([jaxcal.LeastSquares(), jaxcal.Ridge(jnp.asarray([1e-8, 1e-3])),
-                                    jaxcal.TruncatedSVD(jnp.asarray([20, 28]))])
-    problems = jaxcal.repeat_problem(problem, 5)
+    solvers = jaxcal.internal.stack_solvers([jaxcal.internal.LeastSquares(), jaxcal.internal.Ridge(jnp.asarray([1e-8, 1e-3])),
+                                    jaxcal.internal.TruncatedSVD(jnp.asarray([20, 28]))])
+    problems = jaxcal.internal.repeat_problem(problem, 5)
     whole = jaxcal.identify_batch(problems, solvers, max_iterations=8)
     chunked = jaxcal.identify_batch(problems, solvers, max_iterations=8, chunk_size=2)
     assert chunked.iterations.shape == (5,)
-    assert list(jaxcal.status_names(chunked.status)) == list(jaxcal.status_names(whole.status))
-    assert "converged" in set(jaxcal.status_names(whole.status)) != {"converged"}
+    assert list(jaxcal.internal.status_names(chunked.status)) == list(jaxcal.internal.status_names(whole.status))
+    assert "converged" in set(jaxcal.internal.status_names(whole.status)) != {"converged"}
     np.testing.assert_array_equal(chunked.iterations, whole.iterations)
     np.testing.assert_allclose(_flat(chunked.params), _flat(whole.params), rtol=0, atol=1e-12)
     # A stack without least squares runs the program of one with it: the same steps.
-    no_ls = jaxcal.stack_solvers([jaxcal.TruncatedSVD(jnp.asarray([20, 28]))])
+    no_ls = jaxcal.internal.stack_solvers([jaxcal.internal.TruncatedSVD(jnp.asarray([20, 28]))])
     np.testing.assert_allclose(
-        _flat(jaxcal.identify_batch(jaxcal.repeat_problem(problem, 2), no_ls, max_iterations=8, chunk_size=4).params),
+        _flat(jaxcal.identify_batch(jaxcal.internal.repeat_problem(problem, 2), no_ls, max_iterations=8, chunk_size=4).params),
         _flat(_entry(whole.params, slice(3, 5))), rtol=0, atol=1e-12)
     for bad in (0, 2.5, True):
         with pytest.raises(jaxcal.JaxcalInputError, match="chunk_size must be a positive integer"):
@@ -332,7 +332,7 @@ def test_a_batch_of_problems_equals_problems_built_one_by_one():
     data = [jaxcal.simulate_measurements(manipulator, true, measurement, k, N_POSES)[0] for k in keys]
     batched_data = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *data)
     batch = jaxcal.problem_batch(manipulator, measurement, batched_data, problem.identified)
-    stacked = jaxcal.stack_problems([jaxcal.CalibrationProblem(manipulator, measurement, d) for d in data])
+    stacked = jaxcal.internal.stack_problems([jaxcal.CalibrationProblem(manipulator, measurement, d) for d in data])
     np.testing.assert_allclose(batch.initial.jacobian, stacked.initial.jacobian, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(batch.column_scale, stacked.column_scale, rtol=1e-13)
 
@@ -340,7 +340,7 @@ def test_a_batch_of_problems_equals_problems_built_one_by_one():
 def test_holdout_by_zero_row_weights_equals_the_training_subset():
     problem, _, _, _ = _case("3prs", 5, 11)
     train, _ = holdout_mask(problem.data.n_poses)
-    solver = jaxcal.TruncatedSVD(30)
+    solver = jaxcal.internal.TruncatedSVD(30)
     masked = jaxcal.identify(problem.with_data(problem.data.masked(train)), solver)
     subset = jaxcal.identify(problem.with_data(problem.data.subset(np.flatnonzero(train))), solver)
     np.testing.assert_allclose(_flat(masked.params), _flat(subset.params), rtol=0, atol=1e-12)
@@ -352,7 +352,7 @@ def test_rules_read_from_the_pilot_equal_an_explicit_linearisation():
     # problem is built by hand: the problem linearised at the pilot's parameters (columns
     # scaled at the start), right-hand side r + J x, its SVD in NumPy.
     problem, _, _, _ = _case("3prs", 5, 12)
-    pilot = jaxcal.identify(problem, jaxcal.TruncatedSVD(32))
+    pilot = jaxcal.identify(problem, jaxcal.internal.TruncatedSVD(32))
     assert bool(pilot.converged)
     linear = problem.linearise(pilot.coordinates)
     jacobian = np.asarray(linear.jacobian)
@@ -361,7 +361,7 @@ def test_rules_read_from_the_pilot_equal_an_explicit_linearisation():
     beta = u.T @ rhs
     outside = rhs @ rhs - beta @ beta
     for method, grid in (("re", jnp.logspace(-12, 0, 7)), ("tsvd", jnp.arange(1, 34))):
-        curves = jaxcal.rule_curves(pilot, method, grid, problem.n_rows)
+        curves = jaxcal.internal.rule_curves(pilot, method, grid, problem.n_rows)
         if method == "re":
             filters = s**2 / (s**2 + np.asarray(grid)[:, None])
         else:
@@ -379,10 +379,10 @@ def test_rules_read_from_the_pilot_equal_an_explicit_linearisation():
 def test_the_rules_vmap_over_pilots():
     problem, _, _, _ = _case("3prs", 5, 12)
     grid = jnp.logspace(-12, 0, 7)
-    pilots = jaxcal.sweep(problem, jaxcal.TruncatedSVD(jnp.array([30, 32])))
-    batched = jax.vmap(lambda p: jaxcal.rule_curves(p, "re", grid, problem.n_rows))(pilots)
+    pilots = jaxcal.sweep(problem, jaxcal.internal.TruncatedSVD(jnp.array([30, 32])))
+    batched = jax.vmap(lambda p: jaxcal.internal.rule_curves(p, "re", grid, problem.n_rows))(pilots)
     for i in range(2):
-        single = jaxcal.rule_curves(_entry(pilots, i), "re", grid, problem.n_rows)
+        single = jaxcal.internal.rule_curves(_entry(pilots, i), "re", grid, problem.n_rows)
         np.testing.assert_allclose(batched.residual_norm[i], single.residual_norm, rtol=1e-12)
         assert int(batched.gcv[i]) == int(single.gcv)
 
@@ -407,3 +407,37 @@ def test_uncertainty_reads_the_last_linearisation():
         assert abs(pair.correlation) >= uncertainty.correlation_threshold
         a, b = uncertainty.names.index(pair.a), uncertainty.names.index(pair.b)
         assert pair.correlation == pytest.approx(cov[a, b] / np.sqrt(cov[a, a] * cov[b, b]), rel=1e-6)
+
+
+def test_identify_takes_the_method_names_calibrate_takes():
+    # One vocabulary: identify(problem, "re", mu) is identify(problem, Ridge(mu)), to the bit.
+    problem, _, _, _ = _case("3prs", 6, 3)
+    for name, parameter, solver in (("re", 1e-3, jaxcal.internal.Ridge(1e-3)),
+                                    ("tsvd", 20, jaxcal.internal.TruncatedSVD(20)),
+                                    ("ls", None, jaxcal.internal.LeastSquares())):
+        by_name, by_object = jaxcal.identify(problem, name, parameter), jaxcal.identify(problem, solver)
+        assert by_name.converged
+        np.testing.assert_array_equal(by_name.coordinates, by_object.coordinates)
+    with pytest.raises(jaxcal.JaxcalInputError, match="'ls' has no parameter"):
+        jaxcal.identify(problem, "ls", 1e-3)
+    with pytest.raises(jaxcal.JaxcalInputError, match="needs its parameter"):
+        jaxcal.identify(problem, "re")
+    with pytest.raises(jaxcal.JaxcalInputError, match="unknown method"):
+        jaxcal.identify(problem, "svd", 3)
+    with pytest.raises(jaxcal.JaxcalInputError, match="carries its own parameter"):
+        jaxcal.identify(problem, jaxcal.internal.Ridge(1e-3), 1e-2)
+
+
+def test_sweep_and_batches_take_method_names_too():
+    problem, _, _, _ = _case("3prs", 6, 3)
+    mus = jnp.asarray([1e-6, 1e-3])
+    by_name, by_object = jaxcal.sweep(problem, "re", mus), jaxcal.sweep(problem, jaxcal.internal.Ridge(mus))
+    np.testing.assert_array_equal(by_name.coordinates, by_object.coordinates)
+    problems = jaxcal.internal.repeat_problem(problem, 2)
+    ls_by_name = jaxcal.identify_batch(problems, "ls")
+    ls_by_object = jaxcal.identify_batch(problems, jaxcal.internal.stack_solvers([jaxcal.internal.LeastSquares()] * 2))
+    np.testing.assert_array_equal(ls_by_name.coordinates, ls_by_object.coordinates)
+    with pytest.raises(jaxcal.JaxcalInputError, match="no parameter to sweep"):
+        jaxcal.sweep(problem, "ls")
+    with pytest.raises(jaxcal.JaxcalInputError, match="needs its parameters"):
+        jaxcal.identify_batch(problems, "tsvd")

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 import jaxcal
 from conftest import run_cli as run
-from jaxcal.measurements import Ballbar, FixedPoint, Plane, Points, measurement_text, parse_measurement
+from jaxcal.io import measurement_text, parse_measurement
+from jaxcal.measurements import Ballbar, FixedPoint, Plane, Points
 
 INCLINOMETER = os.path.join(os.path.dirname(__file__), os.pardir, "docs", "examples", "my_inclinometer.py")
 BALLBAR = "Ballbar(base_pivot=(0.05, 0, 0.3), platform_pivot=(0, 0, 0.1), std=1e-6)"
@@ -94,7 +95,7 @@ def _probe_file(path, unit="m", columns=None, header=None):
 
 def test_a_file_declaring_its_instrument_is_read_with_its_columns_in_any_unit(tmp_path):
     robot, probe, actuators, heights = _probe_file(tmp_path / "probe.csv", unit="mm")
-    file = jaxcal.read_measurements(str(tmp_path / "probe.csv"), robot)
+    file = jaxcal.io.read_measurements(str(tmp_path / "probe.csv"), robot)
     assert file.instrument == probe and file.dof == 1
     np.testing.assert_allclose(file.data.actuators, actuators, rtol=1e-15)
     np.testing.assert_allclose(file.data.measured[:, 0], heights, rtol=1e-15)
@@ -104,8 +105,8 @@ def test_a_file_declaring_its_instrument_is_read_with_its_columns_in_any_unit(tm
     # The same columns without the line are no pose measurement: refused, with the way out.
     _probe_file(tmp_path / "bare.csv", header="# a height probe")
     with pytest.raises(jaxcal.JaxcalInputError, match=r"pose columns \['z'\] are no measurement.*'# measurement:' line"):
-        jaxcal.read_measurements(str(tmp_path / "bare.csv"), robot)
-    assert jaxcal.read_measurements(str(tmp_path / "bare.csv"), robot, probe).instrument == probe
+        jaxcal.io.read_measurements(str(tmp_path / "bare.csv"), robot)
+    assert jaxcal.io.read_measurements(str(tmp_path / "bare.csv"), robot, probe).instrument == probe
 
 
 @pytest.mark.parametrize(
@@ -120,7 +121,7 @@ def test_a_file_declaring_its_instrument_is_read_with_its_columns_in_any_unit(tm
 def test_a_file_whose_columns_do_not_match_its_instrument_is_refused(tmp_path, columns, header, message):
     robot, *_ = _probe_file(tmp_path / "probe.csv", columns=columns, header=header)
     with pytest.raises(jaxcal.JaxcalInputError, match=message):
-        jaxcal.read_measurements(str(tmp_path / "probe.csv"), robot)
+        jaxcal.io.read_measurements(str(tmp_path / "probe.csv"), robot)
 
 
 def test_a_declared_instrument_excludes_the_pose_files_lines(tmp_path):
@@ -128,7 +129,7 @@ def test_a_declared_instrument_excludes_the_pose_files_lines(tmp_path):
     text = (tmp_path / "probe.csv").read_text().replace("# model: 3prs", "# model: 3prs\n# position_std_m: 1e-6")
     (tmp_path / "probe.csv").write_text(text)
     with pytest.raises(jaxcal.JaxcalInputError, match="'# position_std_m:' is a pose measurement's"):
-        jaxcal.read_measurements(str(tmp_path / "probe.csv"), robot)
+        jaxcal.io.read_measurements(str(tmp_path / "probe.csv"), robot)
 
 
 def test_a_campaign_of_the_users_own_instrument_runs_through_every_command(capsys, tmp_path):
@@ -160,7 +161,7 @@ def test_a_campaign_of_the_users_own_instrument_runs_through_every_command(capsy
     assert code == 0
     errors = json.loads(out)
     # The calibrated geometry is read back and used (one machine: how much an inclinometer buys
-    # is judged over many in docs/your_own_measurement.md's walk-through and the README's table).
+    # is judged over many in docs/your_own_measurement.md's walk-through and docs/measurements.md's table).
     assert errors["after"]["max_tilt_error_rad"] < errors["before"]["max_tilt_error_rad"]
     code, _, err = run(capsys, "calibrate", meas, "--model", "3prs", "--measurement", BALLBAR,
                        "--out", str(tmp_path / "other.json"))
@@ -177,7 +178,7 @@ def test_a_ballbar_campaign_is_planned_and_simulated_at_its_plan(capsys, tmp_pat
     assert payload["optimised"] >= payload["random_best"] - 1e-9
     code, _, _ = run(capsys, "simulate", "--model", "hexapod", "--plan", plan, "--out", meas, "--truth", truth)
     assert code == 0
-    file = jaxcal.read_measurements(meas, jaxcal.Hexapod())
+    file = jaxcal.io.read_measurements(meas, jaxcal.Hexapod())
     assert file.instrument == parse_measurement(BALLBAR) and file.data.n_poses == 40
     # The real machine's distances: near what the nominal set-up predicts at those commands
     # (errors of 0.1 mm and 1 mrad), not equal to it.
@@ -201,8 +202,8 @@ def test_what_jaxcal_writes_for_an_instrument_it_reads_back_exactly(tmp_path):
     fractions = np.random.default_rng(0).uniform(0.2, 0.8, (5, robot.n_actuators))
     data = jaxcal.CalibrationData(lower + (upper - lower) * fractions, np.random.default_rng(1).uniform(0.3, 0.5, (5, 3)))
     path = str(tmp_path / "bar.csv")
-    jaxcal.write_measurements(path, robot, bar, data)
-    file = jaxcal.read_measurements(path, robot)
+    jaxcal.io.write_measurements(path, robot, bar, data)
+    file = jaxcal.io.read_measurements(path, robot)
     assert file.instrument == bar and file.dof == 3
     np.testing.assert_array_equal(file.data.actuators, data.actuators)
     np.testing.assert_array_equal(file.data.measured, data.measured)
@@ -234,13 +235,13 @@ def test_an_instrument_of_your_own_that_raises_or_reads_the_wrong_shape_is_named
         assert not os.path.exists(tmp_path / "m.csv")
 
 
-def test_the_readmes_instrument_example_runs():
-    """The README's Python block of *Instruments* (a ballbar on the hexapod), run as written."""
+def test_the_measurements_pages_instrument_example_runs():
+    """The Python block of docs/measurements.md (a ballbar on the hexapod), run as written."""
     import re
 
-    readme = open(os.path.join(os.path.dirname(__file__), os.pardir, "README.md")).read()
-    (block,) = [b for b in re.findall(r"```python\n(.*?)```", readme, re.S) if "Ballbar(" in b]
+    page = open(os.path.join(os.path.dirname(__file__), os.pardir, "docs", "measurements.md")).read()
+    (block,) = [b for b in re.findall(r"```python\n(.*?)```", page, re.S) if "Ballbar(" in b]
     namespace = {}
-    exec(compile(block, "README.md", "exec"), namespace)
+    exec(compile(block, "docs/measurements.md", "exec"), namespace)
     assert bool(namespace["ok"]) and bool(namespace["result"].identification.converged)
     assert namespace["plan"].n_identified == len(namespace["result"].problem.identified)

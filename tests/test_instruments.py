@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import jaxcal
-from jaxcal._simulation import CONTACT_DRAWS
+from jaxcal._measurement.simulation import CONTACT_DRAWS
 from jaxcal.measurements import Ballbar, FixedPoint, Plane, Points
 
 
@@ -121,7 +121,7 @@ def test_the_instruments_jacobian_columns_match_central_differences():
     data, ok = jaxcal.simulate_measurements(model, nominal, bar, jax.random.PRNGKey(0), 40, noise=False)
     assert bool(ok)
     jac = jaxcal.identification_jacobian(model, nominal, data.actuators, bar).jacobian  # (40, 1, n)
-    flat, unflatten = jaxcal.flatten_parameters(nominal)
+    flat, unflatten = jaxcal.internal.flatten_parameters(nominal)
     n_geometry = model.n_geometry
     assert flat.shape[0] == n_geometry + 7
     for j in range(n_geometry, flat.shape[0]):
@@ -268,11 +268,11 @@ def test_a_contact_campaign_is_simulated_where_the_machine_touches():
     tracker = jaxcal.SolarTracker()
     held = FixedPoint((0.0, 0.0, 0.4), _centre_point(tracker))
     instrumented = jaxcal.Instrumented(tracker, held)
-    assert len(jaxcal.base_parameter_indices(instrumented, held)) <= 3
+    assert len(jaxcal.internal.base_parameter_indices(instrumented, held)) <= 3
     real = jaxcal.perturb_parameters(instrumented.nominal_parameters(), jax.random.PRNGKey(2))
     assert not bool(jaxcal.simulate_measurements(instrumented, real, held, jax.random.PRNGKey(3), 10)[1])
     with pytest.raises(jaxcal.JaxcalInputError, match="makes the contact FixedPoint from none of 50 poses"):
-        jaxcal.generic_base_indices(instrumented, held, ())
+        jaxcal.internal.generic_base_indices(instrumented, held, ())
 
 
 def test_a_batch_of_ballbar_campaigns_equals_one_campaign_at_a_time():
@@ -286,10 +286,10 @@ def test_a_batch_of_ballbar_campaigns_equals_one_campaign_at_a_time():
     assert bool(jnp.all(ok))
     problems = jaxcal.problem_batch(model, bar, data, second_stage=())
     ranks = jnp.full(3, 30)
-    batch = jaxcal.identify_batch(problems, jaxcal.TruncatedSVD(ranks))
+    batch = jaxcal.identify_batch(problems, jaxcal.internal.TruncatedSVD(ranks))
     for b in range(3):
         one = jax.tree_util.tree_map(lambda a: a[b], data)
-        alone = jaxcal.identify(jaxcal.CalibrationProblem(model, bar, one, second_stage=()), jaxcal.TruncatedSVD(30))
+        alone = jaxcal.identify(jaxcal.CalibrationProblem(model, bar, one, second_stage=()), jaxcal.internal.TruncatedSVD(30))
         assert bool(batch.converged[b]) == bool(alone.converged)
-        np.testing.assert_allclose(jaxcal.flatten_parameters(jax.tree_util.tree_map(lambda a: a[b], batch.params))[0],
-                                   jaxcal.flatten_parameters(alone.params)[0], atol=1e-12)
+        np.testing.assert_allclose(jaxcal.internal.flatten_parameters(jax.tree_util.tree_map(lambda a: a[b], batch.params))[0],
+                                   jaxcal.internal.flatten_parameters(alone.params)[0], atol=1e-12)

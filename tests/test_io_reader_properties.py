@@ -44,7 +44,7 @@ def _outcome(read, data: bytes, suffix=".csv"):
 
 def _check_measurements(data: bytes):
     def read(path):
-        file = jaxcal.read_measurements(path, MANIPULATOR)
+        file = jaxcal.io.read_measurements(path, MANIPULATOR)
         assert file.dof in (3, 5, 6)
         assert np.all(np.isfinite(file.data.actuators)) and np.all(np.isfinite(file.data.measured))
         assert np.all(file.data.row_weights > 0)
@@ -98,14 +98,14 @@ def test_near_valid_measurement_files(data):
 
 
 def test_the_unedited_file_reads():
-    file = _outcome(lambda path: jaxcal.read_measurements(path, MANIPULATOR), VALID.encode())
-    assert isinstance(file, jaxcal.MeasurementFile) and file.dof == 6 and file.data.n_poses == 3
+    file = _outcome(lambda path: jaxcal.io.read_measurements(path, MANIPULATOR), VALID.encode())
+    assert isinstance(file, jaxcal.io.MeasurementFile) and file.dof == 6 and file.data.n_poses == 3
 
 
 @SETTINGS
 @given(st.one_of(st.binary(max_size=500), near_valid_csv()))
 def test_random_targets_files(data):
-    _outcome(lambda path: jaxcal.read_targets(path, MANIPULATOR), data)
+    _outcome(lambda path: jaxcal.io.read_targets(path, MANIPULATOR), data)
 
 
 JSON_VALUES = st.recursive(
@@ -136,4 +136,4 @@ def near_valid_parameters(draw):
 @SETTINGS
 @given(st.one_of(st.binary(max_size=500), near_valid_parameters()))
 def test_random_parameter_files(data):
-    _outcome(lambda path: jaxcal.read_parameters(path, MANIPULATOR), data, suffix=".json")
+    _outcome(lambda path: jaxcal.io.read_parameters(path, MANIPULATOR), data, suffix=".json")

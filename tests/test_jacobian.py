@@ -21,7 +21,7 @@ def test_identification_jacobian_matches_central_differences(name, dof):
     q = _poses(manipulator, params, 6, 12)
     result = jaxcal.identification_jacobian(manipulator, params, q, measurement)
     assert bool(result.converged.all())
-    flat, unflatten = jaxcal.flatten_parameters(params)
+    flat, unflatten = jaxcal.internal.flatten_parameters(params)
 
     def predicted(f):
         return jaxcal.predict_measurements(manipulator, unflatten(f), q, measurement)[0]
@@ -76,7 +76,7 @@ def test_weighted_jacobian_divides_rows_by_their_standard_deviation():
 
 def test_parameter_names_follow_the_flat_order(model):
     params = model.nominal_parameters()
-    flat, unflatten = jaxcal.flatten_parameters(params)
+    flat, unflatten = jaxcal.internal.flatten_parameters(params)
     names = jaxcal.parameter_names(params)
     assert len(names) == flat.shape[0] == len(set(names))
     assert len(jaxcal.parameter_units(params)) == flat.shape[0]
@@ -122,7 +122,7 @@ def test_the_adjoint_jacobian_equals_jacfwd_through_forward_kinematics(name):
     params = perturbed_parameters(manipulator.nominal_parameters(), jax.random.PRNGKey(31))
     measurement = jaxcal.Measurement(dof=5, tool_point=manipulator.measurement_point)
     q = _poses(manipulator, params, 4, 32)
-    flat, unflatten = jaxcal.flatten_parameters(params)
+    flat, unflatten = jaxcal.internal.flatten_parameters(params)
 
     def measured(f, qk):
         return measurement.measure(jaxcal.forward_kinematics(manipulator, unflatten(f), qk).pose)
@@ -159,7 +159,7 @@ def test_the_pose_depends_on_the_parameters_it_reads_and_on_no_others():
     # can depend on, found from the data flow: the tracker's pose is its platform frame's
     # (column, first and second axes, home position and orientation), not the legs'; the
     # 3-PRS's pose is its configuration; the constraints read every parameter.
-    from jaxcal._jacobian import _flat_entries_used
+    from jaxcal._identification.jacobian import _flat_entries_used
 
     tracker = jaxcal.get_model("ru-pus-prs")
     params = tracker.nominal_parameters()

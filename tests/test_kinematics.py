@@ -29,7 +29,7 @@ def test_closed_form_inverse_kinematics_closes_the_loops(name):
     for task in jaxcal.task_grid(manipulator, 4):
         ik = jaxcal.inverse_kinematics(manipulator, params, task)
         assert bool(ik.converged)
-        np.testing.assert_allclose(jaxcal.task_coordinates(manipulator, ik.pose), task, atol=1e-13)
+        np.testing.assert_allclose(jaxcal.internal.task_coordinates(manipulator, ik.pose), task, atol=1e-13)
         platform = ik.pose[components]
         configuration, actuators = manipulator.closed_form_inverse_kinematics(platform)
         loops = manipulator.constraint(configuration, actuators, params)
@@ -53,7 +53,7 @@ def test_inverse_then_forward_round_trip(name, unit, seed):
     fk = jaxcal.forward_kinematics(manipulator, params, ik.actuators)
     assert bool(fk.converged)
     np.testing.assert_allclose(fk.pose, ik.pose, atol=1e-11)
-    np.testing.assert_allclose(jaxcal.task_coordinates(manipulator, fk.pose), task, atol=1e-11)
+    np.testing.assert_allclose(jaxcal.internal.task_coordinates(manipulator, fk.pose), task, atol=1e-11)
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
@@ -63,7 +63,7 @@ def test_forward_then_inverse_round_trip(name):
     tasks = jaxcal.sample_tasks(manipulator, jax.random.PRNGKey(1), 8)
     actuators = jaxcal.inverse_kinematics(manipulator, params, tasks).actuators
     fk = jaxcal.forward_kinematics(manipulator, params, actuators)
-    ik = jaxcal.inverse_kinematics(manipulator, params, jax.vmap(lambda p: jaxcal.task_coordinates(manipulator, p))(fk.pose))
+    ik = jaxcal.inverse_kinematics(manipulator, params, jax.vmap(lambda p: jaxcal.internal.task_coordinates(manipulator, p))(fk.pose))
     np.testing.assert_allclose(ik.actuators, actuators, atol=1e-12)
 
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import jaxcal
-from jaxcal._rotation import rotation_from_angles
+from jaxcal._kinematics.rotation import rotation_from_angles
 
 
 def test_components_per_dof():

@@ -92,14 +92,14 @@ def test_file_for_another_model(capsys, tmp_path, good_rows):
 
 def test_units_and_comments_are_converted_on_reading(tmp_path, good_rows):
     manipulator = jaxcal.ThreePRS()
-    si = jaxcal.read_measurements(str(_write(tmp_path / "si.csv", HEADER, good_rows)), manipulator)
+    si = jaxcal.io.read_measurements(str(_write(tmp_path / "si.csv", HEADER, good_rows)), manipulator)
     scaled = [[v * 1e3 for v in row[:6]] + [math.degrees(v) for v in row[6:]] for row in good_rows]
     header = "q0[mm],q1[mm],q2[mm],x[mm],y[mm],z[mm],alpha[deg],beta[deg],gamma[deg]"
     path = _write(tmp_path / "mm.csv", header, scaled, comments=("# a note", "# model: 3prs"))
     text = path.read_text().splitlines()
     text.insert(5, "# a comment between rows")
     path.write_text("\n".join(text) + "\n")
-    converted = jaxcal.read_measurements(str(path), manipulator)
+    converted = jaxcal.io.read_measurements(str(path), manipulator)
     np.testing.assert_allclose(converted.data.actuators, si.data.actuators, rtol=1e-14)
     np.testing.assert_allclose(converted.data.measured, si.data.measured, rtol=1e-14, atol=1e-18)
     assert converted.dof == 6
@@ -121,7 +121,7 @@ def test_result_carries_standard_errors_filter_factors_and_correlations(capsys, 
     # Every pair correlated beyond the threshold is listed, and only those: against the
     # correlations of the covariance formula computed here from a fresh Jacobian.
     manipulator = jaxcal.ThreePRS()
-    file = jaxcal.read_measurements(str(path), manipulator)
+    file = jaxcal.io.read_measurements(str(path), manipulator)
     problem = jaxcal.CalibrationProblem(manipulator, file.measurement(manipulator), file.data)
     params = jaxcal.parameters_from_dict(payload["identified_parameters"], manipulator.nominal_parameters())
     linear = problem.linearise(problem.coordinates(params))
@@ -170,13 +170,13 @@ def test_round_trip_simulate_calibrate_evaluate_compensate(capsys, tmp_path, mod
     assert [r["in_workspace"] for r in rows] == ["1", "1", "1", "0"]
     assert all(rows[-1][f"{n}[m]"] == "" for n in manipulator.actuator_names)
     # Execute the commands on the simulated real machine: it reaches the targets.
-    true = jaxcal.read_parameters(str(truth), manipulator)
+    true = jaxcal.io.read_parameters(str(truth), manipulator)
     q = jnp.array([[float(r[f"{n}[m]"]) for n in manipulator.actuator_names] for r in rows[:3]])
     achieved = jaxcal.forward_kinematics(manipulator, true, q)
     assert bool(achieved.converged.all())
-    # The tool's task coordinates (jaxcal.task_coordinates: the tool pose's components).
+    # The tool's task coordinates (jaxcal.internal.task_coordinates: the tool pose's components).
     def tool_task(poses):
-        return np.asarray(jaxcal.tool_poses(manipulator, poses))[:, list(manipulator.task_components)]
+        return np.asarray(jaxcal.internal.tool_poses(manipulator, poses))[:, list(manipulator.task_components)]
 
     reached = tool_task(achieved.pose)
     nominal_commands = jaxcal.inverse_kinematics(manipulator, manipulator.nominal_parameters(), jnp.asarray(targets)).actuators

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import jaxcal
-from jaxcal import _programs
+from jaxcal._core import programs as _programs
 
 TRACES = []
 
@@ -28,10 +28,10 @@ def store(tmp_path, monkeypatch):
     """A fresh store in ``tmp_path``, with this test module's functions keyable, restored after."""
     previous = _programs.program_store_directory()
     monkeypatch.setattr(_programs, "_KEYABLE_MODULES", _programs._KEYABLE_MODULES + (__name__.split(".")[0],))
-    jaxcal.enable_program_store(tmp_path / "programs")
+    jaxcal.internal.enable_program_store(tmp_path / "programs")
     TRACES.clear()
     yield tmp_path / "programs"
-    jaxcal.enable_program_store(previous)
+    jaxcal.internal.enable_program_store(previous)
 
 
 def _fresh_program():

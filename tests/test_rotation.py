@@ -3,7 +3,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxcal._rotation import (
+from jaxcal._kinematics.rotation import (
     angles_from_rotation,
     axis_angle_rotation,
     direction_from_azimuth_elevation,

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import jaxcal
-from jaxcal._seeds import key_from_seed
-from jaxcal._simulation import keys_from_seed
+from jaxcal._core.seeds import key_from_seed
+from jaxcal._measurement.simulation import keys_from_seed
 
 from conftest import run_cli
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import jaxcal
-from jaxcal._evaluation import grid_output_error_statistics
-from jaxcal._sizes import format_bytes, memory_limit, parse_bytes
+from jaxcal._evaluation.output_errors import grid_output_error_statistics
+from jaxcal._core.sizes import format_bytes, memory_limit, parse_bytes
 
 from conftest import perturbed_parameters, run_cli
 
@@ -58,7 +58,7 @@ def test_what_does_not_fit_is_refused_in_one_line(capsys, monkeypatch, tmp_path,
     truth = tmp_path / "truth.json"
     model = argv[argv.index("--model") + 1]
     robot = jaxcal.get_model(model)
-    jaxcal.write_parameters(str(truth), robot, robot.nominal_parameters())
+    jaxcal.io.write_parameters(str(truth), robot, robot.nominal_parameters())
     out_dir = tmp_path / "out"
     out_dir.mkdir()
     argv = [a.format(tmp=out_dir, truth=truth) for a in argv]
@@ -110,18 +110,18 @@ def test_evaluate_over_a_grid_larger_than_a_chunk_says_how_far_it_is(capsys, mon
 def test_a_table_in_chunks_equals_the_table_in_one_call(monkeypatch):
     import jax
 
-    import jaxcal._compensation_table as tables
+    import jaxcal._evaluation.compensation_table as tables
 
     robot = jaxcal.get_model("3prs")
     params = perturbed_parameters(robot.nominal_parameters(), jax.random.PRNGKey(6))
     whole = jaxcal.compensation_table(robot, params, 4)
-    whole_error = jaxcal.interpolation_error(robot, params, whole)
+    whole_error = jaxcal.internal.interpolation_error(robot, params, whole)
     monkeypatch.setattr(tables, "TABLE_CHUNK", 10)  # 64 nodes and 27 midpoints: 7 and 3 chunks
     chunked = jaxcal.compensation_table(robot, params, 4)
     for name in ("tasks", "actuators", "corrections", "reachable"):
         np.testing.assert_allclose(np.asarray(getattr(chunked, name), float), np.asarray(getattr(whole, name), float),
                                    rtol=1e-13, atol=0, err_msg=name)
-    chunked_error = jaxcal.interpolation_error(robot, params, chunked)
+    chunked_error = jaxcal.internal.interpolation_error(robot, params, chunked)
     assert chunked_error.as_dict() == pytest.approx(whole_error.as_dict(), rel=1e-12)
 
 
@@ -169,7 +169,7 @@ def test_counts_that_would_run_for_days_are_refused(capsys, monkeypatch, tmp_pat
         design.optimise_plan(problem, 22, steps=100001, starts=0)
     truth = tmp_path / "t.json"
     robot = jaxcal.get_model("3prs")
-    jaxcal.write_parameters(str(truth), robot, robot.nominal_parameters())
+    jaxcal.io.write_parameters(str(truth), robot, robot.nominal_parameters())
     code, out, err = run_cli(capsys, "evaluate", "--model", "3prs", "--params", truth, "--truth", truth,
                              "--points-per-axis", 100000)
     assert code == 2 and "--points-per-axis 100000 gives 1e+15 targets, more than the 1e+09" in err

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxcal._small_linalg import small_dot, small_matmul
+from jaxcal._kinematics.small_linalg import small_dot, small_matmul
 
 
 @settings(max_examples=30, deadline=None)

@@ -18,7 +18,7 @@ def problem():
 
 def test_least_squares_is_the_normal_equation_solution(problem):
     jacobian, residual = problem
-    step = jaxcal.LeastSquares().solve(jacobian, residual)
+    step = jaxcal.internal.LeastSquares().solve(jacobian, residual)
     expected, *_ = np.linalg.lstsq(np.asarray(jacobian), np.asarray(residual), rcond=None)
     np.testing.assert_allclose(step.step, expected, rtol=1e-9)
     np.testing.assert_allclose(step.filter_factors, 1.0)
@@ -31,12 +31,12 @@ def test_ridge_is_tikhonov(problem, mu):
     jacobian, residual = problem
     j, r = np.asarray(jacobian), np.asarray(residual)
     expected = np.linalg.solve(j.T @ j + mu * np.eye(6), j.T @ r)
-    step = jaxcal.Ridge(mu).solve(jacobian, residual)
+    step = jaxcal.internal.Ridge(mu).solve(jacobian, residual)
     np.testing.assert_allclose(step.step, expected, rtol=1e-8)
     # With a deviation x already accumulated, the step minimises |J dp - r|^2 + mu |x + dp|^2.
     x = np.linspace(-1.0, 1.0, 6)
     expected = np.linalg.solve(j.T @ j + mu * np.eye(6), j.T @ r - mu * x)
-    np.testing.assert_allclose(jaxcal.Ridge(mu).solve(jacobian, residual, x).step, expected, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(jaxcal.internal.Ridge(mu).solve(jacobian, residual, x).step, expected, rtol=1e-8, atol=1e-12)
 
 
 @pytest.mark.parametrize("k", [1, 3, 6])
@@ -44,12 +44,12 @@ def test_tsvd_keeps_the_k_largest_singular_values(problem, k):
     jacobian, residual = problem
     u, s, vt = np.linalg.svd(np.asarray(jacobian), full_matrices=False)
     truncated = (vt[:k].T / s[:k]) @ u[:, :k].T
-    step = jaxcal.TruncatedSVD(k).solve(jacobian, residual)
+    step = jaxcal.internal.TruncatedSVD(k).solve(jacobian, residual)
     np.testing.assert_allclose(step.step, truncated @ np.asarray(residual), rtol=1e-9, atol=1e-12)
     assert float(step.effective_rank) == k
     # Discarded directions are held at their starting values: the step removes the deviation.
     x = np.linspace(-1.0, 1.0, 6)
-    with_deviation = jaxcal.TruncatedSVD(k).solve(jacobian, residual, x).step
+    with_deviation = jaxcal.internal.TruncatedSVD(k).solve(jacobian, residual, x).step
     after = x + np.asarray(with_deviation)
     np.testing.assert_allclose(vt[k:] @ after, 0.0, atol=1e-12)
 
@@ -57,25 +57,25 @@ def test_tsvd_keeps_the_k_largest_singular_values(problem, k):
 def test_solvers_vmap_over_their_parameters(problem):
     jacobian, residual = problem
     mus = jnp.array([1e-3, 1e-2, 1e-1])
-    batched = jax.vmap(lambda solver: solver.solve(jacobian, residual).step)(jaxcal.Ridge(mus))
+    batched = jax.vmap(lambda solver: solver.solve(jacobian, residual).step)(jaxcal.internal.Ridge(mus))
     for i, mu in enumerate(mus):
-        np.testing.assert_allclose(batched[i], jaxcal.Ridge(mu).solve(jacobian, residual).step, rtol=1e-12)
+        np.testing.assert_allclose(batched[i], jaxcal.internal.Ridge(mu).solve(jacobian, residual).step, rtol=1e-12)
 
 
 def test_least_squares_fails_visibly_on_a_rank_deficient_matrix(problem):
     jacobian, residual = problem
     deficient = jacobian.at[:, 5].set(jacobian[:, 0])
-    step = jaxcal.LeastSquares().solve(deficient, residual)
+    step = jaxcal.internal.LeastSquares().solve(deficient, residual)
     assert float(step.condition_number) > 1e12
-    tsvd = jaxcal.TruncatedSVD(5).solve(deficient, residual)
+    tsvd = jaxcal.internal.TruncatedSVD(5).solve(deficient, residual)
     assert float(jnp.max(jnp.abs(tsvd.step))) < 1e3
 
 
 def test_a_stacked_solver_solves_each_entry_like_its_own_solver(problem):
     jacobian, residual = problem
     x = jnp.linspace(-1.0, 1.0, 6)
-    solvers = [jaxcal.LeastSquares(), jaxcal.Ridge(1e-3), jaxcal.TruncatedSVD(4), jaxcal.Ridge(0.5)]
-    stacked = jaxcal.stack_solvers(solvers)
+    solvers = [jaxcal.internal.LeastSquares(), jaxcal.internal.Ridge(1e-3), jaxcal.internal.TruncatedSVD(4), jaxcal.internal.Ridge(0.5)]
+    stacked = jaxcal.internal.stack_solvers(solvers)
     assert stacked.method.shape == (4,)
     steps = jax.vmap(lambda s: s.solve(jacobian, residual, x))(stacked)
     for i, solver in enumerate(solvers):
@@ -83,13 +83,13 @@ def test_a_stacked_solver_solves_each_entry_like_its_own_solver(problem):
         np.testing.assert_allclose(steps.step[i], expected.step, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(steps.filter_factors[i], expected.filter_factors, rtol=1e-12)
     with pytest.raises(jaxcal.JaxcalInputError, match="cannot stack"):
-        jaxcal.stack_solvers([object()])
+        jaxcal.internal.stack_solvers([object()])
 
 
 def test_the_step_carries_the_problem_in_svd_coordinates(problem):
     jacobian, residual = problem
     x = jnp.linspace(-1.0, 1.0, 6)
-    step = jaxcal.TruncatedSVD(5).solve(jacobian, residual, x)
+    step = jaxcal.internal.TruncatedSVD(5).solve(jacobian, residual, x)
     u, s, vt = np.linalg.svd(np.asarray(jacobian), full_matrices=False)
     # Singular vectors are defined up to sign: compare the products that do not depend on it.
     np.testing.assert_allclose(step.projected_residual * step.projected_deviation,
@@ -99,11 +99,11 @@ def test_the_step_carries_the_problem_in_svd_coordinates(problem):
 
 def test_a_stack_without_least_squares_skips_the_normal_equations(problem):
     jacobian, residual = problem
-    stacked = jaxcal.stack_solvers([jaxcal.Ridge(jnp.array([1e-3, 1e-1])), jaxcal.TruncatedSVD(4)])
+    stacked = jaxcal.internal.stack_solvers([jaxcal.internal.Ridge(jnp.array([1e-3, 1e-1])), jaxcal.internal.TruncatedSVD(4)])
     assert not stacked.has_least_squares
-    assert jaxcal.stack_solvers([stacked, jaxcal.LeastSquares()]).has_least_squares
+    assert jaxcal.internal.stack_solvers([stacked, jaxcal.internal.LeastSquares()]).has_least_squares
     jaxpr = str(jax.make_jaxpr(lambda s: s.solve(jacobian, residual))(jax.tree_util.tree_map(lambda a: a[0], stacked)))
-    with_ls = jaxcal.stack_solvers([jaxcal.LeastSquares()])
+    with_ls = jaxcal.internal.stack_solvers([jaxcal.internal.LeastSquares()])
     jaxpr_ls = str(jax.make_jaxpr(lambda s: s.solve(jacobian, residual))(jax.tree_util.tree_map(lambda a: a[0], with_ls)))
     # The normal equations are an LU solve; the SVD path has none.
     assert "lu" not in jaxpr and "lu" in jaxpr_ls
@@ -121,7 +121,7 @@ def test_the_step_matches_numpy_svd_for_rank_deficient_square_and_wide_matrices(
     residual = rng.standard_normal(shape[0])
     x = np.linspace(-1.0, 1.0, shape[1])
     k = min(shape) - 1
-    step = jaxcal.TruncatedSVD(k).solve(jnp.asarray(jacobian), jnp.asarray(residual), jnp.asarray(x))
+    step = jaxcal.internal.TruncatedSVD(k).solve(jnp.asarray(jacobian), jnp.asarray(residual), jnp.asarray(x))
     u, s, vt = np.linalg.svd(jacobian, full_matrices=False)
     np.testing.assert_allclose(step.singular_values, s, rtol=0, atol=1e-13 * s[0])
     np.testing.assert_allclose(np.abs(step.projected_residual[:k]), np.abs(u.T @ residual)[:k], rtol=1e-10)
@@ -138,7 +138,7 @@ def test_least_squares_holds_a_masked_column_and_solves_the_rest():
     jacobian, residual = rng.standard_normal((12, 4)), rng.standard_normal(12)
     masked = jacobian.copy()
     masked[:, 2] = 0.0
-    step = np.asarray(jaxcal.LeastSquares().solve(jnp.asarray(masked), jnp.asarray(residual)).step)
+    step = np.asarray(jaxcal.internal.LeastSquares().solve(jnp.asarray(masked), jnp.asarray(residual)).step)
     reduced = np.linalg.lstsq(np.delete(jacobian, 2, axis=1), residual, rcond=None)[0]
     assert step[2] == 0.0
     np.testing.assert_allclose(np.delete(step, 2), reduced, rtol=1e-12, atol=1e-14)

@@ -110,7 +110,7 @@ def test_the_gantry_keeps_the_contract(gantry):
     report = check_manipulator(gantry)
     # Its sag is in rad per m of travel, no unit jaxcal knows: reported, not refused.
     assert report.scale_error > 1e-4
-    assert jaxcal.tool_point_of(gantry) == (0.0, 0.0, -0.2)
+    assert jaxcal.internal.tool_point_of(gantry) == (0.0, 0.0, -0.2)
 
 
 def test_inverse_kinematics_puts_the_tool_on_the_target(gantry, real):
@@ -154,7 +154,7 @@ def _columns(path):
 
 
 def _write_parameters(path, gantry, params):
-    jaxcal.write_parameters(str(path), gantry, params)
+    jaxcal.io.write_parameters(str(path), gantry, params)
 
 
 def test_compensate_export_and_evaluate_aim_the_tool(gantry_file, gantry, real, tmp_path, capsys):

@@ -129,6 +129,7 @@ def main(argv=None):
     parser.add_argument("--out", default="docs/design_validation.json")
     parser.add_argument("--merge", action="store_true", help="keep the other cases already in --out")
     args = parser.parse_args(argv)
+    jaxcal.internal.limit_threads()  # jaxlib 0.10's deadlock; a no-op elsewhere
     jaxcal.configure()
     results = []
     if args.merge and os.path.exists(args.out):

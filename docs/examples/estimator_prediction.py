@@ -22,6 +22,7 @@ from jaxcal import design
 def main(argv=None):
     model, dof, n = (argv or sys.argv[1:])[:3]
     dof, n = int(dof), int(n)
+    jaxcal.internal.limit_threads()  # jaxlib 0.10's deadlock; a no-op elsewhere
     jaxcal.configure()
     robot = jaxcal.get_model(model)
     problem = design.design_problem(robot, dof=dof)

@@ -11,7 +11,7 @@ without); ``jaxcal evaluate --align`` against the truth.
 
 Prints a Markdown table of the max position error after calibration (um) per realisation and
 their medians. The campaign's result is judged after the best rigid alignment (``after_aligned``):
-instrument-frame data fix the base frame only through the datum (see jaxcal/_frames.py); the
+instrument-frame data fix the base frame only through the datum (see jaxcal/_identification/frames.py); the
 clean twin's is its error in the base frame (``after``), as the clean base-frame calibration
 gives it, with its aligned value beside it.
 """

@@ -1,5 +1,5 @@
 """Exact data recover everything an instrument sees (issue 27, item 5), for every built-in model
-and every instrument of the README's table of ranks.
+and every instrument of the table of ranks of docs/measurements.md.
 
 For each pair: a machine with errors on every parameter (0.1 mm, 1 mrad; seed 3), exact
 readings (std 1e-9 m, so that the second stage keeps every direction a generic geometry shows)
@@ -11,9 +11,9 @@ model's readings at 40 poses it never saw, against the truth's.
 
 Prints one Markdown table: the largest reading error (m or rad) of the nominal and of the
 calibrated model at the unseen poses. A pair whose machine makes its contact at no pose
-(or only at isolated ones) says so instead. ``--ranks`` prints the README's table of ranks
-instead: each pair's base set at the nominal geometry and at a generic one
-(:func:`jaxcal.base_parameter_indices`, :func:`jaxcal.generic_base_indices`; 50 random poses,
+(or only at isolated ones) says so instead. ``--ranks`` prints the table of ranks of
+docs/measurements.md instead: each pair's base set at the nominal geometry and at a generic one
+(:func:`jaxcal.internal.base_parameter_indices`, :func:`jaxcal.internal.generic_base_indices`; 50 random poses,
 seed 0), and its parameter count.
 """
 
@@ -26,12 +26,12 @@ import numpy as np
 import jaxcal
 from jaxcal.measurements import Ballbar, FixedPoint, Plane, Points
 
-#: The ballbar's base pivot of each model, m (the README's table of ranks).
+#: The ballbar's base pivot of each model, m (the table of ranks of docs/measurements.md).
 BASE_PIVOTS = {"3prs": (0.05, 0.0, -0.6), "ru-pus-prs": (0.3, 0.0, 1.0), "hexapod": (0.05, 0.0, 0.3)}
 
 
 def _rotation(angles):
-    return np.asarray(jaxcal.rotation_from_angles(jnp.asarray(angles)))
+    return np.asarray(jaxcal.internal.rotation_from_angles(jnp.asarray(angles)))
 
 
 def _centre(robot):
@@ -42,7 +42,7 @@ def _centre(robot):
 
 
 def instruments(robot):
-    """``[(label, instrument)]`` of the README's table, each with exact readings (1e-9)."""
+    """``[(label, instrument)]`` of the table of docs/measurements.md, with exact readings (1e-9)."""
     m = np.asarray([float(v) for v in robot.measurement_point])
     reflectors = (tuple(m), tuple(m + (0.1, 0.0, 0.0)), tuple(m + (0.0, 0.1, 0.0)))
     b = np.asarray(BASE_PIVOTS[robot.name])
@@ -97,11 +97,11 @@ def ranks(robot, instrument) -> str:
     """``"nominal (generic)"`` base-set sizes of one pair, or why there is none."""
     model = jaxcal.Instrumented(robot, instrument) if instrument.nominal_parameters() is not None else robot
     try:
-        nominal = jaxcal.base_parameter_indices(model, instrument)
+        nominal = jaxcal.internal.base_parameter_indices(model, instrument)
     except jaxcal.JaxcalInputError:
         return "none"
     try:
-        generic = len(jaxcal.generic_base_indices(model, instrument, nominal))
+        generic = len(jaxcal.internal.generic_base_indices(model, instrument, nominal))
     except jaxcal.JaxcalInputError:
         generic = "none"
     return f"{len(nominal)}" + ("" if generic == len(nominal) else f" ({generic})")
@@ -124,6 +124,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ranks", action="store_true", help="the table of ranks instead")
     args = parser.parse_args(argv)
+    jaxcal.internal.limit_threads()  # jaxlib 0.10's deadlock; a no-op elsewhere
     jaxcal.configure()
     if args.ranks:
         return print_ranks()

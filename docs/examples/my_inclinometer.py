@@ -36,6 +36,6 @@ class Inclinometer(jaxcal.AbstractMeasurement):
         return InclinometerZeros(zero=jnp.zeros(2, dtype=jnp.float64))
 
     def read(self, pose, params):
-        normal = jaxcal.rotation_from_angles(pose[3:])[:, 2]
+        normal = jaxcal.internal.rotation_from_angles(pose[3:])[:, 2]
         tilts = jnp.stack([jnp.arctan2(-normal[1], normal[2]), jnp.arctan2(normal[0], normal[2])])
         return tilts + params.zero

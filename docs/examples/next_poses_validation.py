@@ -28,6 +28,7 @@ def main(argv=None):
     parser.add_argument("--trials", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    jaxcal.internal.limit_threads()  # jaxlib 0.10's deadlock; a no-op elsewhere
     jaxcal.configure()
     robot = jaxcal.get_model(args.model)
     problem = design.design_problem(robot, dof=args.dof)

@@ -52,6 +52,7 @@ def main(argv=None):
     parser.add_argument("--trials", type=int, default=50)
     parser.add_argument("--coarse", type=int, default=3, help="target points per task axis of the optimisation")
     args = parser.parse_args(argv)
+    jaxcal.internal.limit_threads()  # jaxlib 0.10's deadlock; a no-op elsewhere
     jaxcal.configure()
     robot = jaxcal.get_model(args.model)
     names = design.design_dimensions(robot)

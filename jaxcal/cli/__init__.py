@@ -2,7 +2,7 @@
 
 All quantities in SI units (m, rad); ``--json`` prints JSON.
 
-Exit status, one contract for every command, kept in :func:`main` (the README's "Exit
+Exit status, one contract for every command, kept in :func:`main` (``docs/cli.md``'s "Exit
 status" section says the same):
 
 - 0: success.
@@ -31,8 +31,8 @@ import sys
 import traceback
 import warnings
 
-from .._errors import JaxcalError, JaxcalInputError
-from .._model_errors import describe_model_error, loaded_model_files, user_traceback
+from .._core.errors import JaxcalError, JaxcalInputError
+from .._core.model_errors import describe_model_error, loaded_model_files, user_traceback
 from . import _calibration_commands, _design_commands, _model_commands, _study_commands
 from ._common import MEASUREMENT_HELP, ComputationFailed, count_option, seed_option
 
@@ -52,10 +52,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .._identifiability import IDENTIFIED_SETS
-    from .._io import MEASUREMENT_FORMAT
-    from .._methods import DEFAULT_MAX_ITERATIONS, DEFAULT_METHOD, DEFAULT_RULE, METHODS, ROBUST_MAX_ITERATIONS, RULES
-    from .._robust import ROBUST_LOSSES, ROBUST_SCALES
+    from .._identification.identifiability import IDENTIFIED_SETS
+    from ..io.measurement_files import MEASUREMENT_FORMAT
+    from .._calibration.methods import DEFAULT_MAX_ITERATIONS, DEFAULT_METHOD, DEFAULT_RULE, METHODS, ROBUST_MAX_ITERATIONS, RULES
+    from .._identification.robust import ROBUST_LOSSES, ROBUST_SCALES
     from ..models import MODELS
 
     parser = _Parser(
@@ -236,13 +236,14 @@ def _configure_process() -> None:
     never pruned: delete it at will."""
     import jaxcal
 
+    jaxcal.internal.limit_threads()
     jaxcal.configure()
     chosen = os.environ.get("JAXCAL_CACHE_DIR")
     if chosen is not None and chosen.strip().lower() in CACHE_OFF:
         return
     directory = chosen if chosen is not None else default_cache_directory()
     try:
-        jaxcal.enable_compilation_cache(directory)
+        jaxcal.internal.enable_compilation_cache(directory)
     except OSError as error:
         # A cache that cannot be made costs compile time, not the run.
         print(f"warning: no compilation cache ({directory}: {error.strerror or error}); "
@@ -253,7 +254,7 @@ _NOT_INSTALLED = object()
 
 
 def _interrupted(command: str) -> None:
-    from .._io import discard_partial_output
+    from ..io.files import discard_partial_output
 
     discard_partial_output()
     sys.stderr.write(f"jaxcal {command}: interrupted; nothing was written\n")

@@ -3,14 +3,14 @@
 import os
 import sys
 
-from .._errors import JaxcalInputError
-from .._manipulator import nominal_parameters_of, tool_point_of
-from .._methods import DEFAULT_RULE
-from .._seeds import key_from_seed
-from .._simulation import keys_from_seed
-from .._stages import held_names
-from .._evaluation import GRID_CHUNK, grid_output_error_statistics
-from .._sizes import check_memory, kinematics_bytes
+from .._core.errors import JaxcalInputError
+from .._kinematics.manipulator import nominal_parameters_of, tool_point_of
+from .._calibration.methods import DEFAULT_RULE
+from .._core.seeds import key_from_seed
+from .._measurement.simulation import keys_from_seed
+from .._calibration.stages import held_names
+from .._evaluation.output_errors import GRID_CHUNK, grid_output_error_statistics
+from .._core.sizes import check_memory, kinematics_bytes
 from ._common import Progress, ComputationFailed, describe, emit, error_line, instrument, model, task_error_line
 
 
@@ -22,7 +22,7 @@ def check_simulation_options(args) -> None:
     """The checks every ``jaxcal simulate`` makes before computing: error sizes ``>= 0`` (the
     noise stds, ``> 0``, are checked by ``main`` for every command), two distinct output files,
     both writable."""
-    from .._io import check_output_path
+    from ..io.files import check_output_path
 
     for option, unit in (("length_error", "m"), ("angle_error", "rad")):
         value = getattr(args, option)
@@ -58,7 +58,7 @@ def simulate(args) -> None:
             raise JaxcalInputError("--clean-out needs --frame instrument or --target-offset (it is their clean twin)")
         if os.path.abspath(args.clean_out) in (os.path.abspath(args.out), os.path.abspath(args.truth)):
             raise JaxcalInputError("--clean-out names the same file as --out or --truth")
-        from .._io import check_output_path
+        from ..io.files import check_output_path
 
         check_output_path(args.clean_out, args.force)
     if args.blunders > args.poses:
@@ -72,7 +72,7 @@ def simulate(args) -> None:
         metadata = {}
     else:
         frames, pose, point = frames
-        true = jaxcal.datum_true_parameters(frames, true)
+        true = jaxcal.internal.datum_true_parameters(frames, true)
         framed = frames.framed(true, pose, point)
         if frames.target is not None:
             measurement = jaxcal.Measurement(measurement.dof, measurement.position_std, measurement.orientation_std)
@@ -83,7 +83,7 @@ def simulate(args) -> None:
     if not bool(ok):
         raise ComputationFailed("the simulated machine failed to reach some sampled pose")
     if args.blunders:
-        data, rows = jaxcal.plant_blunders(data, jax.random.fold_in(key_from_seed(args.seed), 7), args.blunders,
+        data, rows = jaxcal.internal.plant_blunders(data, jax.random.fold_in(key_from_seed(args.seed), 7), args.blunders,
                                            args.blunder_size)
         settings |= {"blunder_rows": [int(r) + 1 for r in rows], "blunder_size_m": args.blunder_size}
     if args.clean_out is None:
@@ -147,7 +147,7 @@ def simulation_frames(args, manipulator):
     """``(frames, instrument_pose, target_point)`` that ``jaxcal simulate --frame instrument``
     / ``--target-offset`` asks for, or None for base-frame measurements at the known point."""
     import jaxcal
-    from .._io import parse_floats
+    from ..io.tables import parse_floats
 
     if args.frame == "base" and args.target_offset is None:
         return None
@@ -171,22 +171,22 @@ def simulation_frames(args, manipulator):
 def write_simulation(args, manipulator, measurement, true, data, settings: dict, where: str = "", metadata=None,
                      clean=None, measurement_name=None) -> None:
     """Write a simulation's measurements (``--out``) and true parameters (``--truth``; for a
-    :class:`jaxcal.FramedParameters` the geometry and the true frames), the settings recorded
+    :class:`jaxcal.internal.FramedParameters` the geometry and the true frames), the settings recorded
     in both, and report it; ``where`` says at which poses (text only); ``metadata`` adds header
     lines to the measurements, ``clean`` (measurement, data) the clean twin to ``--clean-out``."""
     import jaxcal
 
     settings = {"seed": args.seed, **settings, "length_error_m": args.length_error, "angle_error_rad": args.angle_error}
-    jaxcal.write_measurements(args.out, manipulator, measurement, data, {**(metadata or {}), **settings}, args.force,
+    jaxcal.io.write_measurements(args.out, manipulator, measurement, data, {**(metadata or {}), **settings}, args.force,
                               measurement_name)
     extra = {}
     if clean is not None:
         twin = {k: v for k, v in settings.items() if not k.startswith("blunder")}
-        jaxcal.write_measurements(args.clean_out, manipulator, *clean, {"frame": "base", **twin, "clean_twin_of": args.out},
+        jaxcal.io.write_measurements(args.clean_out, manipulator, *clean, {"frame": "base", **twin, "clean_twin_of": args.out},
                                   args.force)
         extra["clean_measurements"] = args.clean_out
         where += (f" (and their clean twin, in the base frame at the true point without blunders, to {args.clean_out})")
-    jaxcal.write_parameters(args.truth, manipulator, true, args.force, simulation=settings, **extra)
+    jaxcal.io.write_parameters(args.truth, manipulator, true, args.force, simulation=settings, **extra)
     emit(
         args,
         {"measurements": args.out, "truth": args.truth, **settings, "model": manipulator.name, **extra},
@@ -202,8 +202,10 @@ def calibrate(args) -> None:
     import numpy as np
 
     import jaxcal
-    from .._data import pose_bucket
-    from .._io import check_output_path, parse_floats, result_payload, write_json
+    from .._measurement.data import pose_bucket
+    from ..io.files import check_output_path, write_json
+    from ..io.results import result_payload
+    from ..io.tables import parse_floats
 
     # Options that mean nothing with the others given: refused before anything is read.
     if args.method == "ls" and args.param != "auto":
@@ -216,11 +218,11 @@ def calibrate(args) -> None:
     manipulator = model(args)
     check_output_path(args.out, args.force)
     given, text = instrument(args)
-    file = jaxcal.read_measurements(args.measurements, manipulator, given)
-    setup = jaxcal.measurement_setup(file, manipulator, args.position_std, args.orientation_std)
+    file = jaxcal.io.read_measurements(args.measurements, manipulator, given)
+    setup = jaxcal.io.measurement_setup(file, manipulator, args.position_std, args.orientation_std)
     manipulator, measurement = setup.manipulator, setup.measurement  # with its frames, where the file asks
-    second = jaxcal.resolve_second_stage(manipulator, measurement, args.base) if args.second_stage == "auto" else ()
-    identified = second or jaxcal.resolve_identified(manipulator, measurement, args.base)
+    second = jaxcal.internal.resolve_second_stage(manipulator, measurement, args.base) if args.second_stage == "auto" else ()
+    identified = second or jaxcal.internal.resolve_identified(manipulator, measurement, args.base)
     if file.data.measured.size < len(identified):
         raise JaxcalInputError(
             f"{args.measurements}: {file.data.n_poses} poses x {file.dof} components = "
@@ -232,9 +234,9 @@ def calibrate(args) -> None:
         if len(values) != 1:
             raise JaxcalInputError(f"--param takes 'auto' or one number, got {args.param!r}")
         parameter = values[0]
-    prior = None if args.prior is None else jaxcal.read_prior(args.prior, manipulator)
+    prior = None if args.prior is None else jaxcal.io.read_prior(args.prior, manipulator)
     if setup.prior is not None:  # the header's target std, where the prior file gives none
-        header = jaxcal.prior_standard_deviations(setup.reference, parameters=setup.prior)
+        header = jaxcal.internal.prior_standard_deviations(setup.reference, parameters=setup.prior)
         prior = header if prior is None else np.where(np.isfinite(prior), prior, header)
     scale = {} if args.robust_scale is None else {"scale": args.robust_scale}  # else RobustLoss's default
     robust = None if args.robust is None else jaxcal.RobustLoss(args.robust, **scale)
@@ -318,7 +320,7 @@ def _evaluate_held_out(args, manipulator, identified) -> None:
     import numpy as np
 
     import jaxcal
-    from .._io import read_measurements
+    from ..io.measurement_files import read_measurements
 
     file = read_measurements(args.measurements, manipulator)
     frame, point, point_std = file.frames(manipulator)
@@ -358,10 +360,10 @@ def evaluate(args) -> None:
                                "(held-out measurements), one of the two")
     if args.points_per_axis < 2:
         raise JaxcalInputError("--points-per-axis must be at least 2")
-    identified = jaxcal.read_parameters(args.params, manipulator)
+    identified = jaxcal.io.read_parameters(args.params, manipulator)
     if args.measurements is not None:
         return _evaluate_held_out(args, manipulator, identified)
-    true = jaxcal.read_parameters(args.truth, manipulator)
+    true = jaxcal.io.read_parameters(args.truth, manipulator)
     count = args.points_per_axis ** len(manipulator.output_range)
     if count > MAX_EVALUATION_TARGETS:  # computed in chunks, but for hours on end
         raise JaxcalInputError(
@@ -431,14 +433,15 @@ def compensate(args) -> None:
     import numpy as np
 
     import jaxcal
-    from .._arrays import device_array
-    from .._data import pose_bucket
-    from .._io import check_output_path, commands_csv, write_atomic
+    from .._core.arrays import device_array
+    from .._measurement.data import pose_bucket
+    from ..io.files import check_output_path, write_atomic
+    from ..io.results import commands_csv
 
     manipulator = model(args)
     check_output_path(args.out, args.force)
-    params = jaxcal.read_parameters(args.params, manipulator)
-    targets = jaxcal.read_targets(args.targets, manipulator)
+    params = jaxcal.io.read_parameters(args.params, manipulator)
+    targets = jaxcal.io.read_targets(args.targets, manipulator)
     # Computed for the targets padded to their bucket (copies of the first, dropped after):
     # a file of another length in the same bucket reuses the programs.
     count = targets.shape[0]
@@ -450,13 +453,13 @@ def compensate(args) -> None:
     padded_ik = jaxcal.inverse_kinematics(manipulator, params, padded)
     ik = first(padded_ik)
     reachable = ik.converged & ik.within_stroke
-    in_range = first(jaxcal.within_output_range(manipulator, padded))
+    in_range = first(jaxcal.internal.within_output_range(manipulator, padded))
     if not reachable.any():
         raise ComputationFailed(
             f"none of the {targets.shape[0]} targets of {args.targets} is in the workspace of the calibrated "
             f"model (inverse kinematics failed or left the stroke); {args.out} was not written"
         )
-    tool = first(jaxcal.tool_poses(manipulator, padded_ik.pose))
+    tool = first(jaxcal.internal.tool_poses(manipulator, padded_ik.pose))
     text = commands_csv(manipulator, targets, ik, in_range, {"parameters": args.params, "targets": args.targets}, tool)
     # What the compensation corrects: the errors the nominal commands would leave on the
     # machine the identified parameters describe.
@@ -482,7 +485,7 @@ def _check_table_file_fits(path, manipulator, sizes) -> None:
 
     import numpy as np
 
-    from .._sizes import format_bytes
+    from .._core.sizes import format_bytes
 
     counts = [sizes] * len(manipulator.task_components) if np.ndim(sizes) == 0 else list(sizes)
     if not all(float(c).is_integer() and c >= 2 for c in counts):
@@ -499,11 +502,13 @@ def export(args) -> None:
     import numpy as np
 
     import jaxcal
-    from .._io import check_output_path, parse_floats, table_csv_pieces, write_atomic
+    from ..io.files import check_output_path, write_atomic
+    from ..io.results import table_csv_pieces
+    from ..io.tables import parse_floats
 
     manipulator = model(args)
     check_output_path(args.out, args.force)
-    params = jaxcal.read_parameters(args.params, manipulator)
+    params = jaxcal.io.read_parameters(args.params, manipulator)
     sizes = parse_floats(args.grid, "--grid")
     if len(sizes) == 1:
         sizes = sizes[0]
@@ -512,7 +517,7 @@ def export(args) -> None:
     reachable = int(np.asarray(table.reachable).sum())
     if not reachable:
         raise ComputationFailed(f"no node of the grid is in the workspace of the calibrated model; {args.out} was not written")
-    errors = {values: jaxcal.interpolation_error(manipulator, params, table, values)
+    errors = {values: jaxcal.internal.interpolation_error(manipulator, params, table, values)
               for values in ("actuators", "corrections")}
     write_atomic(args.out, table_csv_pieces(manipulator, table, errors, {"parameters": args.params}), args.force)
     nodes = int(table.tasks.shape[0])

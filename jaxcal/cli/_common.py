@@ -3,7 +3,7 @@
 import argparse
 import sys
 
-from .._errors import JaxcalError, JaxcalInputError
+from .._core.errors import JaxcalError, JaxcalInputError
 
 
 class ComputationFailed(JaxcalError):
@@ -13,7 +13,7 @@ class ComputationFailed(JaxcalError):
 def emit(args, payload: dict, text: str) -> None:
     """Print ``payload`` as JSON with ``--json``, else ``text``."""
     if args.json:
-        from .._io import json_text
+        from ..io.files import json_text
 
         sys.stdout.write(json_text(payload))
     else:
@@ -69,7 +69,7 @@ def instrument(args):
     text = getattr(args, "measurement", None)
     if text is None:
         return None, None
-    from ..measurements import parse_measurement
+    from ..io.instruments import parse_measurement
 
     return parse_measurement(text, "--measurement"), text.strip()
 
@@ -128,7 +128,7 @@ def count_option(text: str) -> int:
 
 def seed_option(text: str) -> int:
     """argparse type of ``--seed``: any whole number >= 0 (keys from seeds of any size:
-    :mod:`jaxcal._seeds`), else argparse's one-line error and exit status 2."""
+    :mod:`jaxcal._core.seeds`), else argparse's one-line error and exit status 2."""
     return _whole_number(text, least=0)
 
 

@@ -4,10 +4,11 @@ studies (:mod:`jaxcal.design`) on the command line."""
 import os
 import sys
 
-from .._errors import JaxcalInputError
-from .._manipulator import nominal_parameters_of
-from .._seeds import key_from_seed
-from .._simulation import keys_from_seed
+from .._core.errors import JaxcalInputError
+from .._kinematics.manipulator import nominal_parameters_of
+from .._core.seeds import key_from_seed
+from .._measurement.simulation import keys_from_seed
+from ..io import plan_files
 from ._common import (
     MEASUREMENT_HELP, ComputationFailed, Progress, describe, emit, instrument, instrumented, model, refuse_with_instrument, seed_option,
     count_option,
@@ -127,7 +128,7 @@ def _constraint_options(parser) -> None:
 
 def _constraints(args) -> dict:
     """The exchange plan's constraints of the command line, checked."""
-    from .._user_code import load_user_function
+    from .._core.user_code import load_user_function
 
     if not args.stroke_margin >= 0:
         raise JaxcalInputError(f"--stroke-margin must be at least 0 (m or rad), got {args.stroke_margin}")
@@ -154,8 +155,8 @@ def _criterion(name):
 def _check_plan_size(manipulator, measurement, n_poses) -> None:
     """Refuse a plan too small for the identified set before anything is compiled
     (``measurement``: a DOF, or an instrument)."""
-    from .._identifiability import resolve_identified
-    from .._measurement import Measurement
+    from .._identification.identifiability import resolve_identified
+    from .._measurement.measurement import Measurement
 
     if isinstance(measurement, int):
         measurement = Measurement(dof=measurement)
@@ -173,7 +174,7 @@ def design_poses(args) -> None:
     import numpy as np
 
     from .. import design
-    from .._io import check_output_path
+    from ..io.files import check_output_path
 
     manipulator = model(args)
     criterion = _criterion(args.criterion)
@@ -204,7 +205,7 @@ def design_poses(args) -> None:
     problem = (design.design_problem(manipulator, dof=args.dof) if given is None
                else design.design_problem(robot, measurement=given))
     optimisation_key, validation_key = keys_from_seed(args.seed)
-    include = None if args.include is None else design.read_plan(args.include, manipulator)[0]
+    include = None if args.include is None else plan_files.read_plan(args.include, manipulator)[0]
     if args.steps:  # long work says so
         sys.stderr.write(f"jaxcal design poses: {args.steps} gradient steps from {args.starts + 1} starting plans of "
                          f"{args.poses} poses (its program alone takes tens of seconds to compile)\n")
@@ -258,9 +259,9 @@ def design_poses(args) -> None:
                                                     stroke_margin=constraints["stroke_margin"],
                                                     visible=constraints["visible"])
         payload["holdout"] = {"poses": args.holdout, "out": args.holdout_out}
-    design.write_plan(args.out, manipulator, result.tasks, result.actuators, metadata, args.force)
+    plan_files.write_plan(args.out, manipulator, result.tasks, result.actuators, metadata, args.force)
     if args.holdout:
-        design.write_plan(args.holdout_out, manipulator, held, held_actuators,
+        plan_files.write_plan(args.holdout_out, manipulator, held, held_actuators,
                           {**metadata, "role": "held-out poses for validation (not for calibrate)", "plan": args.out},
                           args.force)
     better = "higher" if criterion.higher_is_better else "lower"
@@ -366,7 +367,7 @@ def _simulate_plan(args) -> None:
     from ._calibration_commands import check_simulation_options
 
     check_simulation_options(args)
-    tasks, metadata, commands = design.read_plan(args.plan, manipulator, with_commands=True)
+    tasks, metadata, commands = plan_files.read_plan(args.plan, manipulator, with_commands=True)
     given, text = _plan_instrument(args, metadata)
     dof = args.dof if given is None else given.dof
     if dof is None:
@@ -416,7 +417,7 @@ def _plan_instrument(args, metadata):
     """``(instrument, text)`` of ``simulate --plan``: ``--measurement``, or the plan's own
     ``# measurement:`` line (a plan of ``design poses --measurement``); ``(None, None)`` for a
     pose plan. The two must agree where both are given; a contact is refused."""
-    from ..measurements import parse_measurement
+    from ..io.instruments import parse_measurement
 
     given, text = instrument(args)
     declared = metadata.get("measurement")
@@ -439,8 +440,9 @@ def design_next(args) -> None:
     import numpy as np
 
     from .. import design
-    from .._frames import measurement_setup
-    from .._io import check_output_path, read_measurements
+    from ..io.measurement_files import measurement_setup
+    from ..io.files import check_output_path
+    from ..io.measurement_files import read_measurements
 
     manipulator = model(args)
     criterion = _criterion(args.criterion)
@@ -469,7 +471,7 @@ def design_next(args) -> None:
                 "value": repr(value(after)), **_constraint_metadata(args)}
     if file.instrument is not None:
         metadata["measurement"] = file.metadata.get("measurement")
-    design.write_plan(args.out, manipulator, result.tasks, result.actuators, metadata, args.force)
+    plan_files.write_plan(args.out, manipulator, result.tasks, result.actuators, metadata, args.force)
     emit(args, payload, "\n".join([
         f"{args.criterion} ({criterion.title}) of {manipulator.name} ({describe(problem.measurement)}, "
         f"{problem.n_identified} identified parameters):",
@@ -485,7 +487,7 @@ def _size_figure(result, manipulator, path) -> None:
 
     from matplotlib.figure import Figure
 
-    from .._io import write_atomic
+    from ..io.files import write_atomic
 
     figure = Figure(figsize=(6.4, 4.2))
     axis = figure.subplots()
@@ -506,7 +508,7 @@ def design_size(args) -> None:
     import jax
 
     from .. import design
-    from .._io import check_output_path
+    from ..io.files import check_output_path
 
     manipulator = model(args)
     if not args.target_error > 0:

@@ -1,7 +1,7 @@
 """``jaxcal models``, ``params``, ``fk`` and ``identifiability``: what a model is."""
 
-from .._errors import JaxcalError, JaxcalInputError
-from .._manipulator import nominal_parameters_of
+from .._core.errors import JaxcalError, JaxcalInputError
+from .._kinematics.manipulator import nominal_parameters_of
 from ._common import ComputationFailed, emit, instrument, instrumented, model, refuse_with_instrument
 
 
@@ -55,7 +55,7 @@ def fk(args) -> None:
     import jax.numpy as jnp
 
     import jaxcal
-    from .._io import parse_floats
+    from ..io.tables import parse_floats
 
     manipulator = model(args)
     q = parse_floats(args.q, "--q")
@@ -77,14 +77,14 @@ def fk(args) -> None:
     payload = {
         "model": manipulator.name,
         "actuators_m": q,
-        "pose": dict(zip(jaxcal.POSE_COMPONENT_NAMES, pose)),
-        "units": dict(zip(jaxcal.POSE_COMPONENT_NAMES, jaxcal.POSE_COMPONENT_UNITS)),
+        "pose": dict(zip(jaxcal.internal.POSE_COMPONENT_NAMES, pose)),
+        "units": dict(zip(jaxcal.internal.POSE_COMPONENT_NAMES, jaxcal.internal.POSE_COMPONENT_UNITS)),
         "orientation_convention": "R = Rx(alpha) Ry(beta) Rz(gamma)",
         "converged": True,
         "residual_norm_m": float(fk.residual_norm),
     }
     lines = [f"pose of {manipulator.name} at q = {q} m (converged):"]
-    lines += [f"  {n:<6} {v: .12f} {u}" for n, v, u in zip(jaxcal.POSE_COMPONENT_NAMES, pose, jaxcal.POSE_COMPONENT_UNITS)]
+    lines += [f"  {n:<6} {v: .12f} {u}" for n, v, u in zip(jaxcal.internal.POSE_COMPONENT_NAMES, pose, jaxcal.internal.POSE_COMPONENT_UNITS)]
     emit(args, payload, "\n".join(lines))
 
 
@@ -94,8 +94,8 @@ def _calibrated_set(manipulator, measurement, payload, rank: int) -> str:
     import jaxcal
 
     names = jaxcal.parameter_names(nominal_parameters_of(manipulator))
-    first = jaxcal.resolve_identified(manipulator, measurement, "complete")
-    second = jaxcal.resolve_second_stage(manipulator, measurement, "complete")
+    first = jaxcal.internal.resolve_identified(manipulator, measurement, "complete")
+    second = jaxcal.internal.resolve_second_stage(manipulator, measurement, "complete")
     payload["calibrate"] = {
         "identified": [names[i] for i in first],
         "second_stage": [names[i] for i in second],
@@ -182,7 +182,7 @@ def identifiability(args) -> None:
             f"  measurement frames: {gauge} parameters ({' and '.join(what)}) add {added} to the rank "
             f"({own_rank} -> {report.rank}); {gauge - added} duplicate freedoms of the geometry (a rigid motion of the "
             f"base, of the platform frame), which calibrate fixes by as many datum constraints (the geometry closest "
-            "to nominal in tolerance units; jaxcal/_frames.py)"
+            "to nominal in tolerance units; jaxcal/_identification/frames.py)"
         )
     lines.append(_calibrated_set(manipulator, measurement, payload, report.rank))
     lines.append("  singular values: " + " ".join(f"{float(v):.4g}" for v in report.singular_values))

@@ -3,14 +3,14 @@
 import shutil
 import sys
 
-from .._errors import JaxcalInputError
+from .._core.errors import JaxcalInputError
 from ._common import emit
 
 
 def reproduce(args) -> None:
     import time
 
-    from .._io import check_output_directory, replace_directory, staging_directory
+    from ..io.files import check_output_directory, replace_directory, staging_directory
     from ..study import StudySettings, reproduce
 
     models = tuple(args.model) if args.model else None

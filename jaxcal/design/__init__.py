@@ -20,7 +20,6 @@ from ._indices import (
     plan_loss,
     predicted_error,
 )
-from .._io import plan_csv, read_plan, write_plan
 from ._plans import PlanOptimisation, optimise_plan, plan_feasibility, random_plans
 from ._holdout import holdout_poses
 from ._estimator_error import ESTIMATORS, EstimatorError, estimator_error, estimator_errors
@@ -89,7 +88,6 @@ __all__ = [
     "optimise_plan",
     "optimise_structure",
     "plan_criterion",
-    "plan_csv",
     "plan_feasibility",
     "plan_indices",
     "plan_jacobian",
@@ -99,7 +97,6 @@ __all__ = [
     "poses_to_match",
     "predicted_error",
     "random_plans",
-    "read_plan",
     "size_grid",
     "structure_gradient",
     "structure_loss",
@@ -107,5 +104,4 @@ __all__ = [
     "with_dimensions",
     "with_geometry",
     "workspace_margins",
-    "write_plan",
 ]

@@ -45,19 +45,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._arrays import device_array
-from .._config import require_float64
-from .._contact import touches
-from .._errors import JaxcalInputError
-from .._identifiability import resolve_identified
-from .._jacobian import identification_jacobian
-from .._kinematics import check_batch_shape, forward_kinematics, inverse_kinematics, task_grid
-from .._instrumented import check_instrument
-from .._manipulator import AbstractManipulator, nominal_parameters_of
-from .._measurement import AbstractMeasurement, Measurement
-from .._parameters import AbstractParameters, flatten_parameters
-from .._rotation import rotation_from_angles
-from .._programs import program
+from .._core.arrays import device_array
+from .._core.config import require_float64
+from .._measurement.contact import touches
+from .._core.errors import JaxcalInputError
+from .._identification.identifiability import resolve_identified
+from .._identification.jacobian import identification_jacobian
+from .._kinematics.kinematics import check_batch_shape, forward_kinematics, inverse_kinematics, task_grid
+from .._measurement.instrumented import check_instrument
+from .._kinematics.manipulator import AbstractManipulator, nominal_parameters_of
+from .._measurement.measurement import AbstractMeasurement, Measurement
+from .._kinematics.parameters import AbstractParameters, flatten_parameters
+from .._kinematics.rotation import rotation_from_angles
+from .._core.programs import program
 
 #: Target grid points per task axis, per model name (the study's evaluation grids); other
 #: models get :data:`DEFAULT_POINTS_PER_AXIS`.
@@ -294,7 +294,7 @@ def design_problem(
 
     - `dof`: 6, 5 or 3.
     - `identified`: ``"measured"`` (the base set of this measurement; the default),
-      ``"complete"`` or parameter names / flat indices (see :func:`jaxcal.resolve_identified`).
+      ``"complete"`` or parameter names / flat indices (see :func:`jaxcal.internal.resolve_identified`).
     - `points_per_axis`: the target grid over the output range (:data:`TARGET_POINTS`).
     - `position_std`, `orientation_std`: measurement noise std, m and rad (5e-6, 2e-5).
     - `targets`: (M, n_task) targets instead of the grid.

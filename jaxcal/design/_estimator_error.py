@@ -34,11 +34,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import JaxcalInputError
-from .._identifiability import RANK_RTOL, resolve_identified
-from .._methods import default_grid
-from .._parameters import flatten_parameters, parameter_units
-from .._simulation import ANGLE_ERROR, LENGTH_ERROR
+from .._core.errors import JaxcalInputError
+from .._identification.identifiability import RANK_RTOL, resolve_identified
+from .._calibration.methods import default_grid
+from .._kinematics.parameters import flatten_parameters, parameter_units
+from .._measurement.simulation import ANGLE_ERROR, LENGTH_ERROR
 from ._design_problem import DesignProblem, rows_in_chunks
 
 #: The estimators :func:`estimator_error` predicts.

@@ -12,8 +12,8 @@ visibility apply as for the plan.
 
 import numpy as np
 
-from .._errors import JaxcalInputError
-from .._kinematics import check_batch_shape, task_grid
+from .._core.errors import JaxcalInputError
+from .._kinematics.kinematics import check_batch_shape, task_grid
 from ._design_problem import DesignProblem, pose_rows
 from ._selection import admissible
 

@@ -37,9 +37,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .._errors import JaxcalInputError
+from .._core.errors import JaxcalInputError
 from ._design_problem import DesignProblem, plan_jacobian
-from .._programs import program
+from .._core.programs import program
 
 
 def observability_o1(singular_values, n_rows):

@@ -46,14 +46,14 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .._arrays import array_namespace, device_array
-from .._errors import JaxcalError, JaxcalInputError
-from .._kinematics import inverse_kinematics, sample_tasks
+from .._core.arrays import array_namespace, device_array
+from .._core.errors import JaxcalError, JaxcalInputError
+from .._kinematics.kinematics import inverse_kinematics, sample_tasks
 from ._design_problem import DesignProblem, check_plan_size, plan_rows, pose_rows, stroke_violation
 from ._indices import CRITERIA, PlanIndices, check_criterion, indices_of_rows, spectral_indices
 from ._selection import exchange_plan
-from .._programs import program
-from .._sizes import check_memory, jacobian_bytes
+from .._core.programs import program
+from .._core.sizes import check_memory, jacobian_bytes
 
 #: The most optimiser steps a design study takes (a scan of that length: hours at most).
 MAX_STEPS = 100_000

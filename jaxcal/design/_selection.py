@@ -32,11 +32,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import JaxcalInputError
-from .._kinematics import check_batch_shape, task_grid
+from .._core.errors import JaxcalInputError
+from .._kinematics.kinematics import check_batch_shape, task_grid
 from ._design_problem import DesignProblem, check_plan_size, pose_rows
 from ._indices import CRITERIA, PlanIndices, check_criterion, indices_of_rows, spectral_indices
-from .._programs import program
+from .._core.programs import program
 
 
 class PlanSelection(eqx.Module):

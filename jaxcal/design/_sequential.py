@@ -12,12 +12,12 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from .._errors import JaxcalInputError
-from .._kinematics import check_batch_shape, forward_kinematics, task_coordinates
+from .._core.errors import JaxcalInputError
+from .._kinematics.kinematics import check_batch_shape, forward_kinematics, task_coordinates
 from ._design_problem import DesignProblem, pose_rows
 from ._indices import PlanIndices, check_criterion, indices_of_rows
 from ._selection import PlanSelection, exchange_plan
-from .._programs import program
+from .._core.programs import program
 
 
 @program

@@ -12,7 +12,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from .._errors import JaxcalInputError
+from .._core.errors import JaxcalInputError
 from ._design_problem import DesignProblem
 from ._estimator_error import ESTIMATORS, estimator_errors
 from ._plans import random_plans

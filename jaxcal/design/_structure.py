@@ -31,14 +31,14 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .._arrays import device_array
-from .._errors import JaxcalInputError
-from .._kinematics import inverse_kinematics
+from .._core.arrays import device_array
+from .._core.errors import JaxcalInputError
+from .._kinematics.kinematics import inverse_kinematics
 from ._design_problem import DesignProblem, stroke_violation, with_geometry
 from ._indices import predicted_error
 from ._plans import MAX_STEPS
-from .._manipulator import nominal_parameters_of
-from .._programs import program
+from .._kinematics.manipulator import nominal_parameters_of
+from .._core.programs import program
 
 #: The design dimensions (fields of the model) the structure studies vary, per model name.
 DESIGN_DIMENSIONS = {

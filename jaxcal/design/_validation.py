@@ -13,7 +13,7 @@ compiled call vmapped over the trials:
 
 - TSVD on the complete model's 6-DOF base set (jaxcal's default), its rank chosen by GCV on
   the problem linearised at a pilot TSVD identification at the structural rank
-  (:func:`jaxcal.rule_curves`), then identified;
+  (:func:`jaxcal.internal.rule_curves`), then identified;
 - LS on the base set of the measurement used (under 5-DOF one parameter fewer than TSVD's
   set: least squares on the complete set is rank deficient there and fails, as the reference
   study found; on the measured base set it is the estimator the predicted error describes).
@@ -29,23 +29,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._batch import identify_batch, problem_batch
-from .._data import CalibrationData
-from .._errors import JaxcalInputError
-from .._evaluation import OutputErrorStatistics, output_error_statistics
-from .._identifiability import resolve_identified
-from .._identification import status_names
-from .._jacobian import predict_measurements
-from .._kinematics import check_batch_shape, inverse_kinematics
-from .._manipulator import nominal_parameters_of
-from .._measurement import Measurement
-from .._methods import DEFAULT_MAX_ITERATIONS, default_grid
-from .._parameter_choice import rule_curves
-from .._stages import second_stage_batch
-from .._simulation import ANGLE_ERROR, LENGTH_ERROR, perturb_parameters
-from .._solvers import LeastSquares, TruncatedSVD, stack_solvers
+from .._calibration.batch import identify_batch, problem_batch
+from .._measurement.data import CalibrationData
+from .._core.errors import JaxcalInputError
+from .._evaluation.output_errors import OutputErrorStatistics, output_error_statistics
+from .._identification.identifiability import resolve_identified
+from .._calibration.identify import status_names
+from .._measurement.prediction import predict_measurements
+from .._kinematics.kinematics import check_batch_shape, inverse_kinematics
+from .._kinematics.manipulator import nominal_parameters_of
+from .._measurement.measurement import Measurement
+from .._calibration.methods import DEFAULT_MAX_ITERATIONS, default_grid
+from .._calibration.parameter_choice import rule_curves
+from .._calibration.stages import second_stage_batch
+from .._measurement.simulation import ANGLE_ERROR, LENGTH_ERROR, perturb_parameters
+from .._calibration.solvers import LeastSquares, TruncatedSVD, stack_solvers
 from ._design_problem import DesignProblem
-from .._programs import program
+from .._core.programs import program
 
 
 def measurements_at(manipulator, true_params, measurement: Measurement, key, actuators, noise: bool = True):

@@ -6,17 +6,14 @@ contacts, a platform point held at a fixed point (:class:`FixedPoint`) or on a p
 Each is an :class:`jaxcal.AbstractMeasurement`; one whose constants are unknown identifies them
 with the geometry through :class:`jaxcal.Instrumented`. An instrument of your own is a
 subclass of :class:`jaxcal.AbstractMeasurement` (see ``docs/your_own_measurement.md``), loaded
-from its file by :func:`get_measurement` and checked by :func:`jaxcal.testing.check_measurement`.
+from its file by :func:`jaxcal.io.get_measurement` and checked by :func:`jaxcal.testing.check_measurement`.
 """
 
 from ._ballbar import Ballbar, BallbarParameters
 from ._contacts import FixedPoint, FixedPointParameters, Plane, PlaneParameters
-from ._loading import get_measurement
 from ._points import Points, PointsParameters
-from ._text import BUILT_IN, measurement_text, parse_measurement
 
 __all__ = [
-    "BUILT_IN",
     "Ballbar",
     "BallbarParameters",
     "FixedPoint",
@@ -25,7 +22,4 @@ __all__ = [
     "PlaneParameters",
     "Points",
     "PointsParameters",
-    "get_measurement",
-    "measurement_text",
-    "parse_measurement",
 ]

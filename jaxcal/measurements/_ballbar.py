@@ -33,12 +33,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._arrays import device_array
-from .._errors import JaxcalInputError
-from .._measurement import AbstractMeasurement
-from .._parameters import AbstractParameters
-from .._rotation import rotation_from_angles
-from .._small_linalg import small_dot, small_matmul
+from .._core.arrays import device_array
+from .._core.errors import JaxcalInputError
+from .._measurement.measurement import AbstractMeasurement
+from .._kinematics.parameters import AbstractParameters
+from .._kinematics.rotation import rotation_from_angles
+from .._kinematics.small_linalg import small_dot, small_matmul
 from ._common import check_std, check_vector, chosen_unknowns
 
 _XYZ = ("x", "y", "z")

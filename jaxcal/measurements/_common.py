@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .._errors import JaxcalInputError
+from .._core.errors import JaxcalInputError
 
 
 def check_vector(name: str, value, size: int = 3) -> tuple:

@@ -15,7 +15,7 @@ made. With the platform at pose ``(t, R)`` and the platform point ``p`` (platfor
 The constraint's own unknowns (the fixed point, the plane's tilt and offset, the platform
 point) are identified with the geometry through :class:`jaxcal.Instrumented`. Recorded poses
 are not free: simulation and identifiability find them with
-:func:`jaxcal.touching_actuators` (``touches = True``).
+:func:`jaxcal.internal.touching_actuators` (``touches = True``).
 
 **What they see.** Only motions that break the contact: nothing moves the gap while the
 machine slides within the constraint, so the geometry is seen only through how the commands
@@ -33,12 +33,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._arrays import device_array
-from .._errors import JaxcalInputError
-from .._measurement import AbstractMeasurement
-from .._parameters import AbstractParameters
-from .._rotation import rotation_from_angles
-from .._small_linalg import small_dot, small_matmul
+from .._core.arrays import device_array
+from .._core.errors import JaxcalInputError
+from .._measurement.measurement import AbstractMeasurement
+from .._kinematics.parameters import AbstractParameters
+from .._kinematics.rotation import rotation_from_angles
+from .._kinematics.small_linalg import small_dot, small_matmul
 from ._common import check_std, check_vector, chosen_unknowns
 
 _XYZ = ("x", "y", "z")

@@ -35,9 +35,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._manipulator import AbstractManipulator
-from .._parameters import AbstractParameters
-from .._rotation import rotation_from_angles
+from .._kinematics.manipulator import AbstractManipulator
+from .._kinematics.parameters import AbstractParameters
+from .._kinematics.rotation import rotation_from_angles
 
 _XYZ = ("x", "y", "z")
 
@@ -85,8 +85,8 @@ class Hexapod(AbstractManipulator):
     #: The tool centre point (m): the same point; task x, y, z are its position.
     tool_point: ClassVar[tuple] = (0.0, 0.0, 0.1)
     #: The flat indices each base set leaves out, per measured DOF, at the default geometry
-    #: (:func:`jaxcal.base_parameter_indices`) and at the generic one
-    #: (:func:`jaxcal.generic_base_indices`): shipped, so that a first calibration does not build
+    #: (:func:`jaxcal.internal.base_parameter_indices`) and at the generic one
+    #: (:func:`jaxcal.internal.generic_base_indices`): shipped, so that a first calibration does not build
     #: the 50-pose Jacobians that find them (``tests/test_identifiability.py`` finds them again).
     base_set_exclusions: ClassVar[dict] = {
         "nominal": {6: (), 5: (34,), 3: (32, 34, 35)},

@@ -5,9 +5,9 @@
 goes through it, so a model of your own works with every command without editing jaxcal.
 """
 
-from .._errors import JaxcalInputError
-from .._manipulator import AbstractManipulator
-from .._user_code import construct, load_user_class
+from .._core.errors import JaxcalInputError
+from .._kinematics.manipulator import AbstractManipulator
+from .._core.user_code import construct, load_user_class
 from ._hexapod import Hexapod
 from ._solar_tracker import SolarTracker
 from ._three_prs import ThreePRS

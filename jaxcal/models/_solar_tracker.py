@@ -42,16 +42,16 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from .._manipulator import AbstractManipulator
-from .._parameters import AbstractParameters
-from .._rotation import (
+from .._kinematics.manipulator import AbstractManipulator
+from .._kinematics.parameters import AbstractParameters
+from .._kinematics.rotation import (
     angles_from_rotation,
     axis_angle_rotation,
     direction_from_azimuth_elevation,
     direction_from_tilts,
     rotation_from_angles,
 )
-from .._small_linalg import small_dot, small_matmul
+from .._kinematics.small_linalg import small_dot, small_matmul
 
 _XYZ = ("x", "y", "z")
 _TILTS = ("about_x", "about_y")
@@ -149,8 +149,8 @@ class SolarTracker(AbstractManipulator):
     #: (at the centre of rotation itself a position-only measurement would see nothing).
     measurement_point: ClassVar[tuple] = (0.0, 0.0, 0.4)
     #: The flat indices each base set leaves out, per measured DOF, at the default geometry
-    #: (:func:`jaxcal.base_parameter_indices`) and at the generic one
-    #: (:func:`jaxcal.generic_base_indices`): shipped, so that a first calibration does not build
+    #: (:func:`jaxcal.internal.base_parameter_indices`) and at the generic one
+    #: (:func:`jaxcal.internal.generic_base_indices`): shipped, so that a first calibration does not build
     #: the 50-pose Jacobians that find them (``tests/test_identifiability.py`` finds them again).
     base_set_exclusions: ClassVar[dict] = {
         "nominal": {6: (2, 3, 4, 5, 8, 9, 11, 13, 14, 18, 19, 20, 25, 37), 5: (2, 3, 4, 5, 8, 9, 11, 13, 14, 18, 19, 20, 25, 37, 40), 3: (2, 3, 4, 5, 8, 9, 11, 13, 14, 15, 16, 18, 19, 20, 25, 37, 40)},

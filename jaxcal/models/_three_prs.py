@@ -37,14 +37,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._manipulator import AbstractManipulator
-from .._parameters import AbstractParameters
-from .._rotation import (
+from .._kinematics.manipulator import AbstractManipulator
+from .._kinematics.parameters import AbstractParameters
+from .._kinematics.rotation import (
     direction_from_azimuth_elevation,
     direction_from_tilts,
     rotation_from_angles,
 )
-from .._small_linalg import small_dot, small_matmul
+from .._kinematics.small_linalg import small_dot, small_matmul
 
 _XYZ = ("x", "y", "z")
 
@@ -100,8 +100,8 @@ class ThreePRS(AbstractManipulator):
     #: The tool centre point (m): the spindle nose; task z is its height.
     tool_point: ClassVar[tuple] = (0.0, 0.0, -0.1)
     #: The flat indices each base set leaves out, per measured DOF, at the default geometry
-    #: (:func:`jaxcal.base_parameter_indices`) and at the generic one
-    #: (:func:`jaxcal.generic_base_indices`): shipped, so that a first calibration does not build
+    #: (:func:`jaxcal.internal.base_parameter_indices`) and at the generic one
+    #: (:func:`jaxcal.internal.generic_base_indices`): shipped, so that a first calibration does not build
     #: the 50-pose Jacobians that find them (``tests/test_identifiability.py`` finds them again).
     base_set_exclusions: ClassVar[dict] = {
         "nominal": {6: (8, 11, 14), 5: (8, 11, 14, 33), 3: (8, 11, 14, 28, 29, 35)},

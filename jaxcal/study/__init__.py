@@ -13,8 +13,8 @@ from typing import NamedTuple
 
 import jax
 
-from .._io import write_atomic
-from .._kinematics import task_grid
+from ..io.files import write_atomic
+from .._kinematics.kinematics import task_grid
 from ..models import get_model
 from . import _figures, _report
 from ._cases import StudyCase, acceptable_range, run_case, trial_keys
@@ -171,7 +171,7 @@ def reproduce(directory: str, settings: StudySettings = StudySettings(), progres
         "findings": [dict(f._asdict(), share=f.share) for f in findings],
         "monte_carlo": {k: [s._asdict() for s in v] for k, v in monte_carlo_summary.items()},
     }
-    from .._io import json_text
+    from ..io.files import json_text
 
     write_atomic(os.path.join(directory, "summary.json"), json_text(summary), force=True)
     return Reproduction(cases, findings, monte_carlo_summary, elapsed, summary)

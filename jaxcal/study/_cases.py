@@ -8,19 +8,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._evaluation import OutputErrorStatistics
-from .._identifiability import IdentifiabilityReport, identifiability
-from .._identification import IdentificationResult, status_names
-from .._jacobian import identification_jacobian
-from .._kinematics import inverse_kinematics, sample_tasks, task_grid
-from .._manipulator import nominal_parameters_of
-from .._measurement import Measurement
-from .._methods import DEFAULT_RULE
-from .._parameters import AbstractParameters, parameter_names
-from .._problem import CalibrationProblem
-from .._simulation import perturb_parameters, simulate_measurements
+from .._evaluation.output_errors import OutputErrorStatistics
+from .._identification.identifiability import IdentifiabilityReport, identifiability
+from .._calibration.identify import IdentificationResult, status_names
+from .._identification.jacobian import identification_jacobian
+from .._kinematics.kinematics import inverse_kinematics, sample_tasks, task_grid
+from .._kinematics.manipulator import nominal_parameters_of
+from .._measurement.measurement import Measurement
+from .._calibration.methods import DEFAULT_RULE
+from .._kinematics.parameters import AbstractParameters, parameter_names
+from .._identification.problem import CalibrationProblem
+from .._measurement.simulation import perturb_parameters, simulate_measurements
 from ._comparison import MethodComparison, compare_methods
-from .._seeds import key_from_seed
+from .._core.seeds import key_from_seed
 
 
 def case_key(seed: int, model: str):

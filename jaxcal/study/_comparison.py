@@ -14,15 +14,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._batch import concatenate_problems, identify_batch, repeat_problem
-from .._evaluation import OutputErrorStatistics, output_error_statistics
-from .._identification import IdentificationResult
-from .._manipulator import nominal_parameters_of
-from .._methods import RULES, default_grid, make_solver
-from .._parameter_choice import RuleCurves, check_holdout, rule_curves, validation_errors
-from .._problem import CalibrationProblem
-from .._solvers import LeastSquares, TruncatedSVD, stack_solvers
-from .._stages import second_stage
+from .._calibration.batch import concatenate_problems, identify_batch, repeat_problem
+from .._evaluation.output_errors import OutputErrorStatistics, output_error_statistics
+from .._calibration.identify import IdentificationResult
+from .._kinematics.manipulator import nominal_parameters_of
+from .._calibration.methods import RULES, default_grid, make_solver
+from .._calibration.parameter_choice import RuleCurves, check_holdout, rule_curves, validation_errors
+from .._identification.problem import CalibrationProblem
+from .._calibration.solvers import LeastSquares, TruncatedSVD, stack_solvers
+from .._calibration.stages import second_stage
 
 
 class RuleOutcome(NamedTuple):
@@ -43,7 +43,7 @@ class GridComparison(eqx.Module):
     (G,) each); `max_position_error` (G,) m, inf where the identification did not converge or
     its model did not reach every target;
     `optimum` (the grid index of the smallest); `curves` (the SVD rules'
-    :class:`jaxcal.RuleCurves`); `validation_error` (G,) of the holdout rule; `rules`
+    :class:`jaxcal.internal.RuleCurves`); `validation_error` (G,) of the holdout rule; `rules`
     (``{rule: RuleOutcome}``).
     """
 

@@ -11,9 +11,9 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from .._io import write_atomic
-from .._identification import status_names
-from .._methods import RULES
+from ..io.files import write_atomic
+from .._calibration.identify import status_names
+from .._calibration.methods import RULES
 
 #: A converged run whose weighted residual ends above this multiple of its start is drawn as
 #: over-regularised (on the tracker: TSVD with k of 19-21 against 29-32, 3-4x).

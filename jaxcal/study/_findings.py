@@ -13,7 +13,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from .._manipulator import nominal_parameters_of
+from .._kinematics.manipulator import nominal_parameters_of
 
 #: Share of an error cut that makes an identification "work" (the reference study's 90 %).
 WORKS = 0.9
@@ -167,7 +167,7 @@ def _status_counts(samples, method) -> str:
 def _far_parameters(case, method, limit: float = 10.0) -> str:
     """The headline case's identified parameters farther from the truth than ``limit`` x the
     simulated error std, and the weakest direction they move along."""
-    from .._parameters import flatten_parameters, parameter_names, parameter_units
+    from .._kinematics.parameters import flatten_parameters, parameter_names, parameter_units
 
     problem = case.problem
     identification = case.results[method].identification

@@ -21,18 +21,18 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import SingleDeviceSharding
 
-from .._batch import concatenate_problems, identify_batch, problem_batch, repeat_problem
-from .._evaluation import OutputErrorStatistics, output_error_statistics
-from .._identifiability import resolve_identified, resolve_second_stage
-from .._identification import status_names
-from .._manipulator import nominal_parameters_of
-from .._methods import METHODS, default_grid, make_solver
-from .._parameter_choice import rule_curves
-from .._solvers import LeastSquares, TruncatedSVD, stack_solvers
-from .._stages import second_stage_batch
+from .._calibration.batch import concatenate_problems, identify_batch, problem_batch, repeat_problem
+from .._evaluation.output_errors import OutputErrorStatistics, output_error_statistics
+from .._identification.identifiability import resolve_identified, resolve_second_stage
+from .._calibration.identify import status_names
+from .._kinematics.manipulator import nominal_parameters_of
+from .._calibration.methods import METHODS, default_grid, make_solver
+from .._calibration.parameter_choice import rule_curves
+from .._calibration.solvers import LeastSquares, TruncatedSVD, stack_solvers
+from .._calibration.stages import second_stage_batch
 from ._cases import realisation, study_measurement
-from .._programs import program
-from .._sizes import check_memory, jacobian_bytes, kinematics_bytes
+from .._core.programs import program
+from .._core.sizes import check_memory, jacobian_bytes, kinematics_bytes
 
 
 def _pad(keys):

@@ -6,10 +6,10 @@ import os
 
 import numpy as np
 
-from .._io import write_atomic
-from .._manipulator import nominal_parameters_of
-from .._methods import METHODS, RULES
-from .._parameters import flatten_parameters, parameter_names, parameter_units
+from ..io.files import write_atomic
+from .._kinematics.manipulator import nominal_parameters_of
+from .._calibration.methods import METHODS, RULES
+from .._kinematics.parameters import flatten_parameters, parameter_names, parameter_units
 
 
 def write_table(directory: str, name: str, header: list, rows: list) -> str:

@@ -4,8 +4,8 @@ import dataclasses
 import math
 import numbers
 
-from .._errors import JaxcalInputError
-from .._simulation import ANGLE_ERROR, LENGTH_ERROR
+from .._core.errors import JaxcalInputError
+from .._measurement.simulation import ANGLE_ERROR, LENGTH_ERROR
 
 #: The reference study's two manipulators.
 STUDY_MODELS = ("3prs", "ru-pus-prs")
