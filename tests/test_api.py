@@ -228,3 +228,26 @@ def test_no_circular_imports():
     cycles = [c for c in cycles if not all(m == c[0] or m.startswith(c[0] + ".") for m in c[1:]) and
               not any(a.startswith(b + ".") or b.startswith(a + ".") for a, b in zip(c, c[1:]))]
     assert not cycles, cycles
+
+
+#: Arguments that carry arrays whose shape the signature states (jaxtyping).
+_ARRAY_ARGUMENTS = {"actuators", "task", "targets", "tasks", "key"}
+
+
+def test_public_functions_state_the_shapes_of_their_array_arguments():
+    import jaxtyping
+
+    unannotated = []
+    for name in jaxcal.__all__:
+        value = getattr(jaxcal, name)
+        if not callable(value) or isinstance(value, type):
+            continue
+        for parameter in inspect.signature(value).parameters.values():
+            if parameter.name in _ARRAY_ARGUMENTS:
+                annotation = parameter.annotation
+                shaped = getattr(annotation, "dim_str", None) is not None or any(
+                    getattr(a, "dim_str", None) is not None for a in getattr(annotation, "__args__", ())
+                ) or annotation is jaxtyping.PRNGKeyArray
+                if not shaped:
+                    unannotated.append(f"{name}({parameter.name})")
+    assert not unannotated, unannotated

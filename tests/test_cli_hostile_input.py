@@ -554,3 +554,17 @@ def test_help_has_no_sphinx_markup(capsys, command):
     assert exit_.value.code == 0
     text = capsys.readouterr().out
     assert text and not re.search(r":(class|func|meth|attr|mod):|``", text)
+
+
+def test_ctrl_c_after_the_first_of_two_outputs_names_the_one_written(capsys, monkeypatch, tmp_path):
+    # simulate writes the measurements, then the truth: interrupted between the two, it says
+    # which file is complete instead of "nothing was written".
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(jaxcal.io.parameter_files, "write_json", interrupted)
+    out, truth = tmp_path / "m.csv", tmp_path / "t.json"
+    code, _, err = run(capsys, "simulate", "--model", "3prs", "--poses", "6", "--out", out, "--truth", truth)
+    assert code == 130
+    assert err == f"jaxcal simulate: interrupted; wrote {out} before it; nothing else was written\n"
+    assert _tree(tmp_path) == ["m.csv"]

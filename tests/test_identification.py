@@ -81,16 +81,38 @@ def test_noise_free_least_squares_recovers_the_truth(name):
         np.testing.assert_allclose(identification.params.actuator_offset, expected, atol=1e-9)
 
 
-@pytest.mark.parametrize("name", MODEL_NAMES)
+@pytest.mark.parametrize("dof", [6, 5])
+def test_on_every_three_prs_of_a_batch_the_methods_cut_the_error_by_ninety_percent(dof):
+    # The claim over eight simulated machines at once (vmapped: the reference study's Monte
+    # Carlo, GCV choosing mu and k, the 40 poses and 5^3 targets of the tests below): under
+    # 6-DOF every method, under 5-DOF RE and TSVD, cut the maximum position error by 90 % on
+    # every machine where they reached a result, and reach one on at least 7 of the 8; LS under
+    # 5-DOF reaches none (it diverges or stalls: the paper's finding).
+    from jaxcal.study import StudySettings, monte_carlo, trial_keys
+
+    robot = jaxcal.ThreePRS()
+    settings = StudySettings(n_poses=N_POSES, max_iterations=20)
+    out = monte_carlo(robot, dof, settings, trial_keys(11, robot.name, 8), jaxcal.task_grid(robot, 5))
+    before = np.asarray(out.before.max_position_error)
+    for method in ("ls", "re", "tsvd") if dof == 6 else ("re", "tsvd"):
+        reached = out.has_result(method)
+        assert reached.sum() >= 7, (method, out.status[method])
+        after = np.asarray(out.errors[method].max_position_error)[reached]
+        assert np.all(after <= 0.1 * before[reached]), (method, after / before[reached])
+    if dof == 5:
+        assert not np.any(out.converged("ls")), out.status["ls"]
+
+
 @pytest.mark.parametrize("method", ["ls", "re", "tsvd"])
-def test_six_dof_all_methods_cut_the_error_by_ninety_percent(name, method):
-    _calibrated_cut_ninety_percent(_case(name, 6, 2), method)
+def test_six_dof_all_methods_cut_the_error_by_ninety_percent_on_the_tracker(method):
+    # One machine: calibrate's whole flow (two stages, the rule) on the tracker; the claim over
+    # many machines is the reference study's (tests/test_study.py, ``jaxcal reproduce``).
+    _calibrated_cut_ninety_percent(_case("ru-pus-prs", 6, 2), method)
 
 
-@pytest.mark.parametrize("name", MODEL_NAMES)
 @pytest.mark.parametrize("method", ["re", "tsvd"])
-def test_five_dof_regularised_methods_with_automatic_parameters_cut_ninety_percent(name, method):
-    _calibrated_cut_ninety_percent(_case(name, 5, 3), method)
+def test_five_dof_regularised_methods_with_automatic_parameters_cut_ninety_percent_on_the_tracker(method):
+    _calibrated_cut_ninety_percent(_case("ru-pus-prs", 5, 3), method)
 
 
 def test_five_dof_least_squares_on_the_three_prs_is_reported_as_failed():
@@ -108,9 +130,11 @@ def test_five_dof_least_squares_on_the_three_prs_is_reported_as_failed():
 @pytest.mark.parametrize("rule", jaxcal.RULES)
 @pytest.mark.parametrize("method", ["re", "tsvd"])
 def test_every_rule_gives_a_working_calibration_under_five_dof(rule, method):
-    result = _calibrated_cut_ninety_percent(_case("3prs", 5, 4), method, rule)
-    assert result.rule == rule and result.choice.rule == rule
-    assert result.parameter in np.asarray(result.choice.grid).tolist()
+    # On each of three machines (the programs shared: one shape).
+    for seed in (4, 5, 6):
+        result = _calibrated_cut_ninety_percent(_case("3prs", 5, seed), method, rule)
+        assert result.rule == rule and result.choice.rule == rule
+        assert result.parameter in np.asarray(result.choice.grid).tolist()
 
 
 def test_sweep_equals_the_loop():

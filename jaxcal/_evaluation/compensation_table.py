@@ -22,6 +22,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, Bool, Float
 
 from .._core.arrays import device_array, map_in_chunks, row_blocks
 from .._core.errors import JaxcalInputError
@@ -156,7 +157,9 @@ def _table_commands(manipulator, params, tasks):
 
 
 @program
-def interpolate(table: CompensationTable, tasks, values: str = "actuators"):
+def interpolate(
+    table: CompensationTable, tasks: Float[ArrayLike, "N n_task"], values: str = "actuators"
+) -> tuple[Float[Array, "N n_values"], Bool[Array, " N"]]:
     """Multilinear interpolation of the table's ``values`` (``"actuators"`` or
     ``"corrections"``) at ``tasks`` (N, n_task): ``(values (N, n_actuators), ok (N,))``, ok
     where every corner of the cell is reachable (a target outside the grid takes its nearest

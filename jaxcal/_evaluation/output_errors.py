@@ -26,6 +26,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import ArrayLike, Float
 
 from .._core.arrays import array_namespace, map_in_chunks
 from .._kinematics.kinematics import forward_kinematics, inverse_kinematics, task_coordinates, task_grid_rows, tool_pose
@@ -175,7 +176,7 @@ def output_errors(
     manipulator: AbstractManipulator,
     model_params: AbstractParameters,
     true_params: AbstractParameters,
-    targets,
+    targets: Float[ArrayLike, "N n_task"],
     tool_point=None,
     align: bool = False,
 ) -> OutputErrors:
@@ -217,7 +218,8 @@ def output_errors(
 
 @program
 def output_error_statistics(
-    manipulator: AbstractManipulator, model_params, true_params, targets, true_batched: bool = False,
+    manipulator: AbstractManipulator, model_params, true_params, targets: Float[ArrayLike, "N n_task"],
+    true_batched: bool = False,
     align: bool = False,
 ) -> OutputErrorStatistics:
     """:class:`OutputErrorStatistics` of a batch of models (leading axis B of

@@ -23,10 +23,10 @@ matrix is nonsingular. jaxcal does it from the stacked, weighted identification 
    is the combination ``p_k + sum_j c_jk p_j``.
 """
 
+import dataclasses
 import functools
 from typing import NamedTuple
 
-import equinox as eqx
 import jax
 import numpy as np
 
@@ -67,8 +67,9 @@ class EliminatedParameter(NamedTuple):
         return "no effect on the measured components"
 
 
-class IdentifiabilityReport(eqx.Module):
-    """Result of :func:`identifiability`.
+@dataclasses.dataclass(frozen=True, eq=False)
+class IdentifiabilityReport:
+    """Result of :func:`identifiability`, on the host (a plain dataclass: no pytree).
 
     **Fields:**
 
@@ -87,16 +88,16 @@ class IdentifiabilityReport(eqx.Module):
       the rank at ``n_rows`` whatever the geometry: see :attr:`limited_by_rows`.
     """
 
-    n_params: int = eqx.field(static=True)
-    rank: int = eqx.field(static=True)
-    base_indices: tuple = eqx.field(static=True)
-    eliminated_indices: tuple = eqx.field(static=True)
-    absorbed_by: tuple = eqx.field(static=True)
+    n_params: int
+    rank: int
+    base_indices: tuple
+    eliminated_indices: tuple
+    absorbed_by: tuple
     singular_values: np.ndarray
-    condition_number: float = eqx.field(static=True)
-    rtol: float = eqx.field(static=True)
-    names: tuple = eqx.field(static=True)
-    n_rows: int = eqx.field(static=True)
+    condition_number: float
+    rtol: float
+    names: tuple
+    n_rows: int
 
     @property
     def limited_by_rows(self) -> bool:

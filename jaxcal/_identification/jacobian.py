@@ -22,6 +22,7 @@ import jax
 import jax.extend as jex
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, Bool, Float
 
 from .._core.errors import JaxcalInputError
 from .._kinematics.kinematics import forward_kinematics
@@ -50,11 +51,11 @@ class IdentificationJacobian(eqx.Module):
       given, else None.
     """
 
-    jacobian: jax.Array
-    prediction: jax.Array
-    converged: jax.Array
-    configuration: jax.Array
-    observed_jacobian: jax.Array = None
+    jacobian: Float[Array, "N dof n_columns"]
+    prediction: Float[Array, "N dof"]
+    converged: Bool[Array, " N"]
+    configuration: Float[Array, "N n_configuration"]
+    observed_jacobian: Float[Array, "N k n_columns"] = None
 
     def weighted(self, measurement: AbstractMeasurement):
         """The stacked, weighted Jacobian (N * dof, n_params): each row divided by its std."""
@@ -113,7 +114,7 @@ def _twice(value):
 def identification_jacobian(
     manipulator: AbstractManipulator,
     params: AbstractParameters,
-    actuators,
+    actuators: Float[ArrayLike, "N n_actuators"],
     measurement: AbstractMeasurement,
     columns: tuple = None,
     initial_configurations=None,

@@ -11,6 +11,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, Bool, Float, PRNGKeyArray
 
 from .._core.arrays import device_array
 from .._core.config import require_float64
@@ -42,11 +43,11 @@ class ForwardKinematicsResult(eqx.Module):
     - `residual_norm`: max absolute constraint residual at the solution, m.
     """
 
-    pose: jax.Array
-    configuration: jax.Array
-    converged: jax.Array
-    within_stroke: jax.Array
-    residual_norm: jax.Array
+    pose: Float[Array, "*batch 6"]
+    configuration: Float[Array, "*batch n_configuration"]
+    converged: Bool[Array, "*batch"]
+    within_stroke: Bool[Array, "*batch"]
+    residual_norm: Float[Array, "*batch"]
 
 
 class InverseKinematicsResult(eqx.Module):
@@ -61,12 +62,12 @@ class InverseKinematicsResult(eqx.Module):
     - `converged`, `within_stroke`, `residual_norm`: as in :class:`ForwardKinematicsResult`.
     """
 
-    actuators: jax.Array
-    pose: jax.Array
-    configuration: jax.Array
-    converged: jax.Array
-    within_stroke: jax.Array
-    residual_norm: jax.Array
+    actuators: Float[Array, "*batch n_actuators"]
+    pose: Float[Array, "*batch 6"]
+    configuration: Float[Array, "*batch n_configuration"]
+    converged: Bool[Array, "*batch"]
+    within_stroke: Bool[Array, "*batch"]
+    residual_norm: Float[Array, "*batch"]
 
 
 def tool_pose(pose, tool_point):
@@ -145,8 +146,8 @@ def _is_converged(residual):
 def forward_kinematics(
     manipulator: AbstractManipulator,
     params: AbstractParameters,
-    actuators,
-    initial_configuration=None,
+    actuators: Float[ArrayLike, "*batch n_actuators"],
+    initial_configuration: Float[ArrayLike, "*batch n_configuration"] = None,
     options: NewtonOptions = NewtonOptions(),
 ) -> ForwardKinematicsResult:
     """Platform pose for actuator inputs ``actuators`` (n_actuators,), m.
@@ -201,7 +202,7 @@ def forward_kinematics(
 def inverse_kinematics(
     manipulator: AbstractManipulator,
     params: AbstractParameters,
-    task,
+    task: Float[ArrayLike, "*batch n_task"],
     options: NewtonOptions = NewtonOptions(),
 ) -> InverseKinematicsResult:
     """Actuator inputs and full pose for task coordinates ``task`` (n_task,).
@@ -249,7 +250,7 @@ def inverse_kinematics(
     )
 
 
-def task_grid(manipulator: AbstractManipulator, points_per_axis: int):
+def task_grid(manipulator: AbstractManipulator, points_per_axis: int) -> Float[Array, "n_grid n_task"]:
     """A regular grid over the output range: (points_per_axis ** n_task, n_task), the last task
     coordinate varying fastest."""
     total = int(points_per_axis) ** len(manipulator.output_range)
@@ -265,7 +266,7 @@ def task_grid_rows(manipulator: AbstractManipulator, points_per_axis: int, start
     return np.stack([axis[i] for axis, i in zip(axes, index)], axis=-1)
 
 
-def sample_tasks(manipulator: AbstractManipulator, key, n_poses: int):
+def sample_tasks(manipulator: AbstractManipulator, key: PRNGKeyArray, n_poses: int) -> Float[Array, "n_poses n_task"]:
     """``n_poses`` task coordinates (n_poses, n_task) drawn uniformly over the output range."""
     lower, upper = manipulator.output_range_bounds
     u = jax.random.uniform(key, (n_poses, lower.shape[0]), dtype=lower.dtype)

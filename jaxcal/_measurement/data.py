@@ -4,6 +4,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from .._core.arrays import device_array
 from .._core.errors import JaxcalInputError
@@ -20,9 +21,9 @@ class CalibrationData(eqx.Module):
       keeping the shapes, and so the compiled programs, of the whole data set.
     """
 
-    actuators: jax.Array
-    measured: jax.Array
-    row_weights: jax.Array
+    actuators: Float[Array, "N n_actuators"]
+    measured: Float[Array, "N dof"]
+    row_weights: Float[Array, " N"]
 
     def __init__(self, actuators, measured, row_weights=None):
         self.actuators = device_array(actuators, jnp.float64)

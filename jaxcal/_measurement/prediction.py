@@ -2,6 +2,7 @@
 through forward kinematics and the instrument's reading at the platform pose."""
 
 import jax
+from jaxtyping import Array, ArrayLike, Bool, Float
 
 from .._core.errors import JaxcalInputError
 from .._core.programs import program
@@ -26,9 +27,9 @@ def check_actuator_batch(manipulator, actuators):
 def predict_measurements(
     manipulator: AbstractManipulator,
     params: AbstractParameters,
-    actuators,
+    actuators: Float[ArrayLike, "N n_actuators"],
     measurement: AbstractMeasurement,
-):
+) -> tuple[Float[Array, "N dof"], Bool[Array, " N"]]:
     """``(prediction (N, dof), converged (N,))`` for actuator inputs (N, n_actuators), m."""
     actuators = check_actuator_batch(manipulator, actuators)
     check_instrument(manipulator, measurement)

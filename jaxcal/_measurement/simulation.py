@@ -12,6 +12,7 @@ measurement model's standard deviations (default 5 um and 2e-5 rad).
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Bool, PRNGKeyArray
 
 from .._core.arrays import device_array
 from .contact import touches, touching_actuators
@@ -45,7 +46,7 @@ def _split_key(key, count: int) -> tuple:
 
 @program
 def perturb_parameters(
-    params: AbstractParameters, key, length_error=LENGTH_ERROR, angle_error=ANGLE_ERROR
+    params: AbstractParameters, key: PRNGKeyArray, length_error=LENGTH_ERROR, angle_error=ANGLE_ERROR
 ) -> AbstractParameters:
     """``params`` plus Gaussian errors on every entry (std ``length_error`` m, ``angle_error`` rad)."""
     flat, unflatten = flatten_parameters(params)
@@ -62,10 +63,10 @@ def simulate_measurements(
     manipulator: AbstractManipulator,
     true_params: AbstractParameters,
     measurement: Measurement,
-    key,
+    key: PRNGKeyArray,
     n_poses: int,
     noise: bool = True,
-):
+) -> tuple[CalibrationData, Bool[Array, ""]]:
     """``(data, converged)``: simulated :class:`CalibrationData` of the real machine
     ``true_params`` at ``n_poses`` random poses, and whether every pose worked (bool scalar).
 

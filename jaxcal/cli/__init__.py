@@ -12,7 +12,8 @@ status" section says the same):
 - 2: bad input: arguments, files, paths (every output path is checked before computing),
   and a model or instrument of the user's own whose code raises (the message names its method, file and
   line).
-- 130: interrupted (Ctrl-C): one line on stderr, no partial output file.
+- 130: interrupted (Ctrl-C): one line on stderr naming any output file already complete (a
+  command that writes two writes them one after the other), no partial output file.
 - 141: stdout closed by its reader (``jaxcal ... | head``): the command stops quietly, as
   programs killed by SIGPIPE do (128 + 13).
 - 70: an internal error (a bug in jaxcal): the traceback is shown, with a line asking to
@@ -253,22 +254,27 @@ def _configure_process() -> None:
 _NOT_INSTALLED = object()
 
 
-def _interrupted(command: str) -> None:
-    from ..io.files import discard_partial_output
+def _interrupted(command: str, written_before: int = 0) -> None:
+    """Remove what was being written and say, in one line, what the run had already written
+    (the files after the first ``written_before`` of this process's, which earlier runs in the
+    same process wrote)."""
+    from ..io.files import completed_output, discard_partial_output
 
     discard_partial_output()
-    sys.stderr.write(f"jaxcal {command}: interrupted; nothing was written\n")
+    written = completed_output()[written_before:]
+    done = f"wrote {', '.join(written)} before it; nothing else was written" if written else "nothing was written"
+    sys.stderr.write(f"jaxcal {command}: interrupted; {done}\n")
     sys.stderr.flush()
 
 
-def _exit_on_sigint(command: str):
+def _exit_on_sigint(command: str, written_before: int = 0):
     """A SIGINT handler that ends the process at once with status 130. A ``KeyboardInterrupt``
     is not enough: JAX's garbage-collection callback swallows one raised inside it ("Exception
     ignored in _xla_gc_callback"), the run then goes on and writes its output, and an interrupt
     during an XLA compilation left the interpreter crashing at exit (SIGSEGV, LLVM abort)."""
 
     def handler(signum, frame):
-        _interrupted(command)
+        _interrupted(command, written_before)
         os._exit(EXIT_INTERRUPTED)
 
     return handler
@@ -355,10 +361,13 @@ def _refuse_inputs_as_outputs(args) -> None:
 def main(argv=None) -> int:
     """Run ``jaxcal ARGV`` and return its exit status (see the module docstring)."""
     args = build_parser().parse_args(argv)
+    from ..io.files import completed_output
+
+    written_before = len(completed_output())  # an earlier run in this process wrote those
     previous = _NOT_INSTALLED
     try:
         if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # a background job ignores it
-            previous = signal.signal(signal.SIGINT, _exit_on_sigint(args.command))
+            previous = signal.signal(signal.SIGINT, _exit_on_sigint(args.command, written_before))
     except ValueError:  # not the main thread: Ctrl-C stays a KeyboardInterrupt
         pass
     try:
@@ -375,7 +384,7 @@ def main(argv=None) -> int:
         print(f"jaxcal {args.command}: failed: {error}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:
-        _interrupted(args.command)
+        _interrupted(args.command, written_before)
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # stdout closed by the reader (``| head``): stop quietly
         try:  # no second error when Python flushes stdout at exit

@@ -8,7 +8,8 @@ the grid whose exchange plan's predicted median reaches the target error (and th
 random plans' median, what measuring N random poses would give).
 """
 
-import equinox as eqx
+import dataclasses
+
 import jax
 import numpy as np
 
@@ -19,14 +20,15 @@ from ._plans import random_plans
 from ._selection import exchange_plan
 
 
-class PlanSize(eqx.Module):
-    """Result of :func:`plan_size` (S sizes).
+@dataclasses.dataclass(frozen=True, eq=False)
+class PlanSize:
+    """Result of :func:`plan_size` (S sizes), on the host (a plain dataclass: no pytree).
 
     **Fields:** `sizes` (S,) the plan sizes N tried; `exchange` (S,) the predicted median max
     position error (m) of the exchange plan of each size, `exchange_p90` (S,) its 90th
     percentile; `random` (S,) the median over the random plans of their predicted medians (m);
     `target_error` (m); `exchange_poses` and `random_poses` the smallest N reaching it (None
-    where no size of the grid does); `method` (static).
+    where no size of the grid does); `method`.
     """
 
     sizes: np.ndarray
@@ -36,7 +38,7 @@ class PlanSize(eqx.Module):
     target_error: float
     exchange_poses: object
     random_poses: object
-    method: str = eqx.field(static=True)
+    method: str
 
 
 def size_grid(problem: DesignProblem, max_poses: int = None) -> np.ndarray:

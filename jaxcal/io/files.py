@@ -99,10 +99,20 @@ def replace_directory(staging: str, path: str) -> None:
         if previous is not None:
             shutil.rmtree(previous, ignore_errors=True)
     _PARTIAL_OUTPUT.discard(staging)
+    _COMPLETED_OUTPUT.append(path)
 
 
-# Temporary files and directories being written: what an interrupted run removes.
+# What this process has written, for the jaxcal command's interrupt handler alone: it ends the
+# process at once (os._exit: JAX swallows a KeyboardInterrupt raised in its callbacks), so no
+# `finally` runs, and it removes the temporaries of writes still in progress (which
+# write_atomic removes itself on any other exit) and names the files already in place.
 _PARTIAL_OUTPUT = set()
+_COMPLETED_OUTPUT = []
+
+
+def completed_output() -> list:
+    """The paths this process has written to completion (renamed into place), in order."""
+    return list(_COMPLETED_OUTPUT)
 
 
 def discard_partial_output() -> None:
@@ -145,6 +155,7 @@ def write_atomic(path: str, content, force: bool = False) -> None:
                 stream.write(piece.encode("utf-8") if isinstance(piece, str) else bytes(piece))
             os.fchmod(stream.fileno(), mode)
         os.replace(temporary, path)
+        _COMPLETED_OUTPUT.append(path)
     except OSError as error:  # a full disk, a file system gone read-only, ...
         raise JaxcalInputError(f"cannot write {path}: {error.strerror or error}") from None
     finally:
