@@ -94,7 +94,8 @@ class InterpolationError(eqx.Module):
         }
 
 
-def _grid_sizes(manipulator, points_per_axis) -> tuple:
+def grid_sizes(manipulator, points_per_axis) -> tuple:
+    """The points per task coordinate of a table's grid (``G`` for all, or one each), checked."""
     d = len(manipulator.task_components)
     sizes = (points_per_axis,) * d if np.ndim(points_per_axis) == 0 else tuple(points_per_axis)
     if len(sizes) != d or any(isinstance(g, bool) or int(g) != g or g < 2 for g in sizes):
@@ -113,7 +114,7 @@ def compensation_table(manipulator: AbstractManipulator, params: AbstractParamet
     - `manipulator`, `params`: the model and its (identified) parameters.
     - `points_per_axis`: ``G`` (an int >= 2, every task coordinate) or one per task coordinate.
     """
-    sizes = _grid_sizes(manipulator, points_per_axis)
+    sizes = grid_sizes(manipulator, points_per_axis)
     nodes = int(np.prod(sizes, dtype=object))
     check_memory(table_bytes(manipulator, nodes),
                  f"a compensation table of {nodes} nodes of {manipulator.name} (and its interpolation error)",

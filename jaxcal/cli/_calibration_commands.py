@@ -16,6 +16,10 @@ from ._common import Progress, ComputationFailed, describe, emit, error_line, in
 
 #: The most targets ``jaxcal evaluate`` takes: its chunks keep the memory bounded, not the time.
 MAX_EVALUATION_TARGETS = 10**9
+#: Seconds a target of ``jaxcal evaluate``'s grid costs on a 2-core machine (low, high), for the
+#: up-front estimate: measured 26 us on the 3-PRS (216,000 targets) and 38 us on the hexapod
+#: (117,649), wall time less the command's start, with the programs in the cache.
+SECONDS_PER_TARGET = (20e-6, 40e-6)
 
 
 def check_simulation_options(args) -> None:
@@ -368,7 +372,8 @@ def evaluate(args) -> None:
     if count > MAX_EVALUATION_TARGETS:  # computed in chunks, but for hours on end
         raise JaxcalInputError(
             f"--points-per-axis {args.points_per_axis} gives {count:.3g} targets, more than the "
-            f"{MAX_EVALUATION_TARGETS:.0e} jaxcal evaluates (10-25 us a target on a 2-core machine: hours); "
+            f"{MAX_EVALUATION_TARGETS:.0e} jaxcal evaluates ({SECONDS_PER_TARGET[0] * 1e6:.0f}-"
+            f"{SECONDS_PER_TARGET[1] * 1e6:.0f} us a target on a 2-core machine: hours); "
             "lower --points-per-axis")
     chunk = min(GRID_CHUNK, count)
     check_memory(kinematics_bytes(manipulator, count if args.align else chunk),
@@ -376,7 +381,9 @@ def evaluate(args) -> None:
                  "lower --points-per-axis")
     long = count > chunk  # long work says so
     if long:
-        sys.stderr.write(f"jaxcal evaluate: {count} targets, before and after calibration, in chunks of {chunk}\n")
+        low, high = (2 * count * per_target for per_target in SECONDS_PER_TARGET)
+        sys.stderr.write(f"jaxcal evaluate: {count} targets, before and after calibration, in chunks of {chunk}: "
+                         f"about {low:.0f}-{high:.0f} s on a 2-core machine\n")
     before = grid_output_error_statistics(manipulator, nominal_parameters_of(manipulator), true, args.points_per_axis,
                                           chunk, Progress("evaluate", "targets before calibration") if long else None)
     after = grid_output_error_statistics(manipulator, identified, true, args.points_per_axis, chunk,
@@ -478,7 +485,7 @@ def compensate(args) -> None:
          f"  {error_line(correction.statistics())}")
 
 
-def _check_table_file_fits(path, manipulator, sizes) -> None:
+def _check_table_file_fits(path, manipulator, points_per_axis) -> None:
     """Refuse a table whose file would not fit on its disk (about 24 bytes a value: the task
     coordinates, the commands and their corrections of every node)."""
     import shutil
@@ -486,11 +493,9 @@ def _check_table_file_fits(path, manipulator, sizes) -> None:
     import numpy as np
 
     from .._core.sizes import format_bytes
+    from .._evaluation.compensation_table import grid_sizes
 
-    counts = [sizes] * len(manipulator.task_components) if np.ndim(sizes) == 0 else list(sizes)
-    if not all(float(c).is_integer() and c >= 2 for c in counts):
-        return  # compensation_table names what is wrong
-    nodes = int(np.prod([int(c) for c in counts], dtype=object))
+    nodes = int(np.prod(grid_sizes(manipulator, points_per_axis), dtype=object))
     estimate = nodes * (len(manipulator.task_components) + 2 * manipulator.n_actuators) * 24
     free = shutil.disk_usage(os.path.dirname(os.path.abspath(path))).free
     if estimate > free:
