@@ -63,6 +63,9 @@ class AbstractManipulator(eqx.Module):
     #: The tool centre point in the platform frame (3 numbers, m) whose pose the task
     #: coordinates give; None: the measurement point (see :func:`jaxcal.internal.tool_point_of`).
     tool_point: ClassVar[tuple] = None
+    #: Target grid points per task coordinate over which the design studies and the reference
+    #: study judge output errors (:func:`jaxcal.task_grid`); None: their own defaults.
+    evaluation_points_per_axis: ClassVar[int] = None
     #: Optional data, for a model whose default instance is used often: the flat indices its
     #: base sets leave out, ``{"nominal": {dof: (...)}, "generic": {dof: (...)}}`` (see
     #: :func:`jaxcal.internal.base_parameter_indices`, :func:`jaxcal.internal.generic_base_indices`). Read only

@@ -34,7 +34,7 @@ import warnings
 
 from .._core.errors import JaxcalError, JaxcalInputError
 from .._core.model_errors import describe_model_error, loaded_model_files, user_traceback
-from . import _calibration_commands, _design_commands, _model_commands, _study_commands
+from . import _calibration_commands, _design_commands, _model_commands, _simulate_command, _study_commands
 from ._common import MEASUREMENT_HELP, ComputationFailed, count_option, seed_option
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 70, 130, 141
@@ -207,7 +207,7 @@ _COMMANDS = {
     "params": _model_commands.params,
     "fk": _model_commands.fk,
     "identifiability": _model_commands.identifiability,
-    "simulate": _design_commands.simulate,
+    "simulate": _simulate_command.simulate,
     "calibrate": _calibration_commands.calibrate,
     "evaluate": _calibration_commands.evaluate,
     "compensate": _calibration_commands.compensate,

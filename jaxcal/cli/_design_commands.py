@@ -1,16 +1,15 @@
-"""``jaxcal design poses``, ``jaxcal design structure`` and ``jaxcal simulate --plan``: design
-studies (:mod:`jaxcal.design`) on the command line."""
+"""``jaxcal design poses``, ``next``, ``size`` and ``structure``: design studies
+(:mod:`jaxcal.design`) on the command line."""
 
 import os
 import sys
 
 from .._core.errors import JaxcalInputError
-from .._kinematics.manipulator import nominal_parameters_of
 from .._core.seeds import key_from_seed
 from .._measurement.simulation import keys_from_seed
 from ..io import plan_files
 from ._common import (
-    MEASUREMENT_HELP, ComputationFailed, Progress, describe, emit, instrument, instrumented, model, refuse_with_instrument, seed_option,
+    MEASUREMENT_HELP, Progress, describe, emit, instrument, instrumented, model, refuse_with_instrument, seed_option,
     count_option,
 )
 
@@ -109,11 +108,6 @@ def add_parsers(command, model_option) -> None:
                            "structure step), instead of holding the plan fixed")
     structure.add_argument("--points-per-axis", type=count_option, default=4, help="targets per task axis (4)")
     structure.add_argument("--seed", type=seed_option, default=0, help="PRNG seed of the plan's starts (0)")
-
-
-#: How far (m, or rad for a rotary actuator) a plan file's commands may be from the nominal
-#: inverse kinematics of its task coordinates (they are written with every digit).
-PLAN_COMMAND_TOLERANCE = 1e-9
 
 
 def _constraint_options(parser) -> None:
@@ -334,106 +328,6 @@ def _validation_lines(validation) -> list:
         lines.append(f"  random poses to match the optimised plan's median position error ({method}): "
                      + ("more than the largest size tried" if n is None else f"{n:.1f}"))
     return lines
-
-
-def simulate(args) -> None:
-    """``jaxcal simulate``: at random poses (``--poses``), or at a plan's poses (``--plan``)."""
-    from . import _calibration_commands
-
-    if args.measurement is not None and args.plan is None:
-        return _calibration_commands.simulate_instrument(args, *instrument(args))
-    if args.plan is None:
-        args.dof = 6 if args.dof is None else args.dof
-        args.poses = 50 if args.poses is None else args.poses
-        return _calibration_commands.simulate(args)
-    return _simulate_plan(args)
-
-
-def _simulate_plan(args) -> None:
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
-
-    import jaxcal
-    from .. import design
-
-    manipulator = model(args)
-    if args.poses is not None:
-        raise JaxcalInputError("--poses and --plan exclude each other: a plan sets the poses")
-    for option, given in (("--frame instrument", args.frame != "base"), ("--target-offset", args.target_offset is not None),
-                          ("--clean-out", args.clean_out is not None), ("--blunders", args.blunders != 0)):
-        if given:
-            raise JaxcalInputError(f"{option} is for random poses, not with --plan")
-    from ._calibration_commands import check_simulation_options
-
-    check_simulation_options(args)
-    tasks, metadata, commands = plan_files.read_plan(args.plan, manipulator, with_commands=True)
-    given, text = _plan_instrument(args, metadata)
-    dof = args.dof if given is None else given.dof
-    if dof is None:
-        try:
-            dof = int(metadata.get("dof", 6))
-        except ValueError:
-            raise JaxcalInputError(f"{args.plan}: 'dof: {metadata['dof']}' is not 6, 5 or 3") from None
-        if dof not in (6, 5, 3):
-            raise JaxcalInputError(f"{args.plan}: 'dof: {dof}' is not 6, 5 or 3")
-    measurement = given if given is not None else jaxcal.Measurement(
-        dof=dof,
-        position_std=5e-6 if args.position_std is None else args.position_std,
-        orientation_std=2e-5 if args.orientation_std is None else args.orientation_std,
-        tool_point=manipulator.measurement_point,
-    )
-    robot = instrumented(manipulator, given)
-    ik = jaxcal.inverse_kinematics(manipulator, nominal_parameters_of(manipulator), jnp.asarray(tasks))
-    unreached = np.flatnonzero(~np.asarray(ik.converged & ik.within_stroke))
-    if unreached.size:
-        raise JaxcalInputError(
-            f"{args.plan}: the pose of row {int(unreached[0]) + 1} is not reached by {manipulator.name} "
-            "inside its stroke"
-        )
-    if commands is not None:  # read, not ignored: they must be the commands of the poses
-        gap = np.max(np.abs(commands - np.asarray(ik.actuators)), axis=-1)
-        off = np.flatnonzero(gap > PLAN_COMMAND_TOLERANCE)
-        if off.size:
-            raise JaxcalInputError(
-                f"{args.plan}: the commands of row {int(off[0]) + 1} differ by {gap[off[0]]:.3g} (m or rad) from the nominal "
-                f"inverse kinematics of its task coordinates ({off.size} rows in all); a plan's poses are its task "
-                "coordinates: delete the command columns or make them agree"
-            )
-    # The keys as in jaxcal simulate: the same seed, the same machine.
-    error_key, data_key = keys_from_seed(args.seed)
-    true = jaxcal.perturb_parameters(nominal_parameters_of(robot), error_key, args.length_error, args.angle_error)
-    data, ok = design.measurements_at(robot, true, measurement, jax.random.split(data_key)[1], ik.actuators)
-    if not bool(ok):
-        raise ComputationFailed("the simulated machine failed to reach some pose of the plan")
-    from ._calibration_commands import user_instrument_name, write_simulation
-
-    write_simulation(args, manipulator, measurement, true, data,
-                     {"poses": int(tasks.shape[0]), "dof": dof, "plan": args.plan}, f" at the poses of {args.plan}",
-                     measurement_name=None if text is None else user_instrument_name(text))
-
-
-def _plan_instrument(args, metadata):
-    """``(instrument, text)`` of ``simulate --plan``: ``--measurement``, or the plan's own
-    ``# measurement:`` line (a plan of ``design poses --measurement``); ``(None, None)`` for a
-    pose plan. The two must agree where both are given; a contact is refused."""
-    from ..io.instruments import parse_measurement
-
-    given, text = instrument(args)
-    declared = metadata.get("measurement")
-    if declared is not None:
-        planned = parse_measurement(declared, f"{args.plan}: '# measurement:'")
-        if given is not None and given != planned:
-            raise JaxcalInputError(f"{args.plan} is a plan for {declared}, not for --measurement {text}")
-        given, text = planned, declared
-    if given is None:
-        return None, None
-    refuse_with_instrument(args, (("--dof", args.dof is not None), ("--position-std", args.position_std is not None),
-                                  ("--orientation-std", args.orientation_std is not None)))
-    if given.touches:
-        raise JaxcalInputError(f"{type(given).__name__} is a contact: its poses are wherever the machine touches, "
-                               "not a plan's (simulate it at random poses, without --plan)")
-    return given, text
 
 
 def design_next(args) -> None:

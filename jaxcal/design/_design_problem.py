@@ -59,9 +59,8 @@ from .._kinematics.parameters import AbstractParameters, flatten_parameters
 from .._kinematics.rotation import rotation_from_angles
 from .._core.programs import program
 
-#: Target grid points per task axis, per model name (the study's evaluation grids); other
-#: models get :data:`DEFAULT_POINTS_PER_AXIS`.
-TARGET_POINTS = {"3prs": 7, "ru-pus-prs": 15, "hexapod": 3}
+#: Target grid points per task axis for a model that declares no
+#: :attr:`~jaxcal.AbstractManipulator.evaluation_points_per_axis` of its own.
 DEFAULT_POINTS_PER_AXIS = 5
 
 
@@ -295,7 +294,7 @@ def design_problem(
     - `dof`: 6, 5 or 3.
     - `identified`: ``"measured"`` (the base set of this measurement; the default),
       ``"complete"`` or parameter names / flat indices (see :func:`jaxcal.internal.resolve_identified`).
-    - `points_per_axis`: the target grid over the output range (:data:`TARGET_POINTS`).
+    - `points_per_axis`: the target grid over the output range (the model's ``evaluation_points_per_axis``, else :data:`DEFAULT_POINTS_PER_AXIS`).
     - `position_std`, `orientation_std`: measurement noise std, m and rad (5e-6, 2e-5).
     - `targets`: (M, n_task) targets instead of the grid.
     - `measurement`: an instrument (a :class:`jaxcal.AbstractMeasurement`, e.g. a
@@ -324,7 +323,7 @@ def design_problem(
     index = resolve_identified(manipulator, measurement, identified)
     if targets is None:
         if points_per_axis is None:
-            points_per_axis = TARGET_POINTS.get(manipulator.name, DEFAULT_POINTS_PER_AXIS)
+            points_per_axis = manipulator.evaluation_points_per_axis or DEFAULT_POINTS_PER_AXIS
         if isinstance(points_per_axis, bool) or not isinstance(points_per_axis, int) or points_per_axis < 2:
             raise JaxcalInputError(f"points_per_axis must be an integer >= 2, got {points_per_axis!r}")
         targets = task_grid(manipulator, points_per_axis)

@@ -82,6 +82,7 @@ class Hexapod(AbstractManipulator):
     #: or workpiece sits, so that errors are reported where the work is done, lever arm of the
     #: orientation errors included. (6-DOF identifiability does not depend on the point.)
     measurement_point: ClassVar[tuple] = (0.0, 0.0, 0.1)
+    evaluation_points_per_axis: ClassVar[int] = 3
     #: The tool centre point (m): the same point; task x, y, z are its position.
     tool_point: ClassVar[tuple] = (0.0, 0.0, 0.1)
     #: The flat indices each base set leaves out, per measured DOF, at the default geometry

@@ -148,6 +148,7 @@ class SolarTracker(AbstractManipulator):
     #: Measured point in the platform frame (m): a target 0.4 m out along the panel normal
     #: (at the centre of rotation itself a position-only measurement would see nothing).
     measurement_point: ClassVar[tuple] = (0.0, 0.0, 0.4)
+    evaluation_points_per_axis: ClassVar[int] = 15
     #: The flat indices each base set leaves out, per measured DOF, at the default geometry
     #: (:func:`jaxcal.internal.base_parameter_indices`) and at the generic one
     #: (:func:`jaxcal.internal.generic_base_indices`): shipped, so that a first calibration does not build

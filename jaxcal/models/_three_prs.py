@@ -97,6 +97,7 @@ class ThreePRS(AbstractManipulator):
     task_components: ClassVar[tuple] = (2, 3, 4)
     #: Measured point in the platform frame (m): the spindle nose, 100 mm below the centre.
     measurement_point: ClassVar[tuple] = (0.0, 0.0, -0.1)
+    evaluation_points_per_axis: ClassVar[int] = 7
     #: The tool centre point (m): the spindle nose; task z is its height.
     tool_point: ClassVar[tuple] = (0.0, 0.0, -0.1)
     #: The flat indices each base set leaves out, per measured DOF, at the default geometry

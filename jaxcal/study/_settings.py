@@ -6,6 +6,7 @@ import numbers
 
 from .._core.errors import JaxcalInputError
 from .._measurement.simulation import ANGLE_ERROR, LENGTH_ERROR
+from ..models import Hexapod, SolarTracker, ThreePRS
 
 #: The reference study's two manipulators.
 STUDY_MODELS = ("3prs", "ru-pus-prs")
@@ -20,7 +21,8 @@ class StudySettings:
     - `models`: the models studied (built-in names or ``path.py:Class`` specs).
     - `n_poses`: identification poses per case.
     - `evaluation_points`: target grid points per task axis, per model, for the output
-      errors; a model not listed gets about 300 targets (:meth:`points_for`).
+      errors (the built-in models' own ``evaluation_points_per_axis`` by default); a model not
+      listed gets its own, else about 300 targets (:meth:`points_for`).
     - `ridge_grid_size`: number of log-spaced ridge parameters (1e-14 to 1e2).
     - `length_error`, `angle_error`: std of the simulated geometric errors, m and rad.
     - `position_std`, `orientation_std`: measurement noise std, m and rad.
@@ -40,7 +42,7 @@ class StudySettings:
 
     models: tuple = STUDY_MODELS
     n_poses: int = 50
-    evaluation_points: tuple = (("3prs", 7), ("ru-pus-prs", 15), ("hexapod", 3))
+    evaluation_points: tuple = tuple((cls.name, cls.evaluation_points_per_axis) for cls in (ThreePRS, SolarTracker, Hexapod))
     ridge_grid_size: int = 64
     length_error: float = LENGTH_ERROR
     angle_error: float = ANGLE_ERROR
@@ -106,5 +108,7 @@ class StudySettings:
         table = dict(self.evaluation_points)
         if name in table:
             return table[name]
+        if manipulator.evaluation_points_per_axis:
+            return manipulator.evaluation_points_per_axis
         n_task = len(manipulator.task_components)
         return max(2, math.floor(300 ** (1.0 / n_task)))
