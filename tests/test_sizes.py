@@ -177,3 +177,23 @@ def test_counts_that_would_run_for_days_are_refused(capsys, monkeypatch, tmp_pat
     code, out, err = run_cli(capsys, "reproduce", "--trials", 2000000000, "--out", tmp_path / "study")
     assert code == 2 and "a Monte Carlo of 2000000000 realisations of 3prs (6-DOF, 50 poses) would need" in err
     assert not (tmp_path / "study").exists()
+
+
+def test_an_exchange_plan_over_too_many_candidates_is_refused_before_allocating(monkeypatch):
+    # The (C, C) closeness of C candidate poses is checked against the memory limit first; the
+    # blocked construction equals the whole-matrix one.
+    from jaxcal import design
+    from jaxcal.design import _selection
+
+    robot = jaxcal.ThreePRS()
+    problem = design.design_problem(robot, dof=6, points_per_axis=3)
+    monkeypatch.setenv("JAXCAL_MEMORY_LIMIT", "1MB")
+    candidates = jaxcal.task_grid(robot, 9)  # 729 candidates: 2.7 MB of pairs
+    with pytest.raises(jaxcal.JaxcalInputError, match="an exchange plan over 729 candidate poses would need about"):
+        design.exchange_plan(problem, 12, candidates=candidates)
+    monkeypatch.delenv("JAXCAL_MEMORY_LIMIT")
+    fractions = np.random.default_rng(0).uniform(size=(2500, 3))
+    monkeypatch.setattr(_selection, "_NEAR_ROWS", 700)
+    whole = np.max(np.abs(fractions[:, None] - fractions[None]), axis=-1) < 0.1
+    np.fill_diagonal(whole, False)
+    np.testing.assert_array_equal(_selection._near_pairs(fractions, 0.1), whole)

@@ -276,6 +276,10 @@ class WrappedManipulator(AbstractManipulator):
         return tool_point_of(self.manipulator)
 
     @property
+    def evaluation_points_per_axis(self):
+        return self.manipulator.evaluation_points_per_axis
+
+    @property
     def commanded(self) -> AbstractManipulator:
         """The wrapped manipulator: its inverse kinematics commands the machine."""
         return self.manipulator

@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._core.errors import JaxcalInputError
+from .._core.sizes import check_memory
 from .._kinematics.kinematics import check_batch_shape, task_grid
 from ._design_problem import DesignProblem, check_plan_size, pose_rows
 from ._indices import CRITERIA, PlanIndices, check_criterion, indices_of_rows, spectral_indices
@@ -172,6 +173,27 @@ def _select(problem, criterion, blocks, n_poses, fixed, excluded, near, max_pass
     return chosen, greedy, swaps, passes, complete
 
 
+#: Bytes per candidate pair of an exchange plan: the (C, C) closeness matrix, a bool on the host
+#: and an int32 in the selection program.
+_BYTES_PER_PAIR = 5
+_NEAR_ROWS = 1024
+
+
+def _near_pairs(fractions, min_separation):
+    """(C, C) bool: candidate pairs closer than ``min_separation`` in every task coordinate
+    (fractions of the output range), not a candidate with itself; built in row blocks, after
+    checking the matrix fits."""
+    count = fractions.shape[0]
+    check_memory(_BYTES_PER_PAIR * float(count) ** 2, f"an exchange plan over {count} candidate poses",
+                 "fewer candidates (a coarser target grid, --points-per-axis, or candidates=)")
+    near = np.empty((count, count), bool)
+    for start in range(0, count, _NEAR_ROWS):
+        block = fractions[start:start + _NEAR_ROWS]
+        near[start:start + _NEAR_ROWS] = np.max(np.abs(block[:, None] - fractions[None]), axis=-1) < min_separation
+    np.fill_diagonal(near, False)
+    return near
+
+
 def default_candidates(problem: DesignProblem, n_poses: int):
     """The candidate poses of an exchange plan of ``n_poses`` poses: the problem's targets, or,
     where they are fewer than ``2 * n_poses``, the coarsest grid of the output range with at
@@ -280,8 +302,7 @@ def exchange_plan(
     excluded[fixed:] = ~admissible(manipulator, rows.actuators[fixed:], rows.poses[fixed:], stroke_margin, visible)
     low, high = (np.asarray(b) for b in manipulator.output_range_bounds)
     fractions = (tasks - low) / (high - low)
-    near = np.max(np.abs(fractions[:, None] - fractions[None]), axis=-1) < min_separation
-    np.fill_diagonal(near, False)
+    near = _near_pairs(fractions, min_separation)
     excluded[fixed:] |= np.any(near[:fixed, fixed:], axis=0)  # too close to an included pose
     if np.count_nonzero(~excluded[fixed:]) < n_poses - fixed:
         raise JaxcalInputError(
