@@ -76,7 +76,7 @@ def _singular_projection(jacobian, residual):
     last column gives ``Q^T r``) and the SVD of the small triangle ``R = U_R diag(s) V^T``, so
     that ``U = Q U_R`` and ``U^T r = U_R^T Q^T r``. LAPACK's SVD of a tall matrix takes the same
     QR first, and then forms ``U``, which the step never needs: 64 of the W3 shape (1000 x 33)
-    in 22 ms against 60 ms (issue 15).
+    in 22 ms against 60 ms (``python -m benchmarks``).
     """
     m, n = jacobian.shape[-2:]
     if m <= n:

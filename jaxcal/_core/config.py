@@ -51,9 +51,9 @@ def enable_compilation_cache(directory, *, store_programs: bool = True) -> None:
 
     Every program is kept (no minimum compile time or size): ``jaxcal reproduce --quick``
     writes about 330 programs, 4 MB, and a second run compiles none. JAX treats the directory
-    as trusted code: keep it private. (The crashes an earlier jaxcal saw in the cache's write
-    were the process running out of memory mappings, about 50 per compiled program alive; the
-    write was only where it ran out.)
+    as trusted code: keep it private. A process that keeps very many compiled programs alive
+    can run out of memory mappings (about 50 per program), which shows first as a crash in the
+    cache's write; the write is not the cause.
     """
     directory = os.fspath(directory)
     os.makedirs(directory, mode=0o700, exist_ok=True)

@@ -13,7 +13,7 @@ which solves for the dof columns of the adjoint ``W`` (n x dof) instead of pushi
 tangents through the solve, and gives ``m_p`` tangents only for the parameters the platform
 pose can depend on (:func:`_flat_entries_used`). The same derivative as ``jax.jacfwd``
 through :func:`jaxcal.forward_kinematics`, to rounding; on the 3-PRS about 2x cheaper at
-N = 200 and 1000 poses, on the tracker 1.3x (issue 15). Every piece is differentiable, so the
+N = 200 and 1000 poses, on the tracker 1.3x (``python -m benchmarks``). Every piece is differentiable, so the
 design studies differentiate the Jacobian with respect to the poses and the design.
 """
 

@@ -100,8 +100,8 @@ def _check_data(manipulator, measurement, data):
 #: ten times them: 2-3 steps on the 3-PRS, 3-4 on the tracker, 200 poses); one that has not
 #: converged in 20 has lost its assembly (a step of the identification that went too far) and
 #: is reported as failed. Left at the cold start's 60, each lane of a vmapped batch that failed
-#: so held the whole batch for 60 Newton steps (a grid of 200 on the tracker: 12.7 -> 7.2 s,
-#: issue 15). Both limits are data of one compiled program (:meth:`NewtonOptions.as_data`).
+#: so held the whole batch for 60 Newton steps (a grid of 200 on the tracker: 12.7 s against
+#: 7.2 s). Both limits are data of one compiled program (:meth:`NewtonOptions.as_data`).
 WARM_START_NEWTON = NewtonOptions(max_iterations=20).as_data()
 COLD_START_NEWTON = NewtonOptions().as_data()
 

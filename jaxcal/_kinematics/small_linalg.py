@@ -5,8 +5,8 @@ Under ``vmap`` over poses (and ``jacfwd``'s tangents), a ``jnp.matmul`` of 3 x 3
 backend runs as a kernel of its own per call site; written out, they fuse with the elementwise
 code around them. With the rotation matrix written out entry by entry
 (:func:`jaxcal.internal.rotation_from_angles`), in the measurement model and the 3-PRS constraint this
-made the identification Jacobian about 2x faster at N = 200 and N = 1000 poses (issue 15), for
-7 % more compilation time (a fresh ``jaxcal calibrate``, 11.5 -> 12.3 s).
+makes the identification Jacobian about 2x faster at N = 200 and N = 1000 poses, for 7 % more
+compilation time (a fresh ``jaxcal calibrate``, 12.3 s against 11.5 s).
 
 A Newton step solved the same way (Gaussian elimination unrolled over the 6 x 6 system) gained
 another 1.1x at N = 200 for 24-41 % more compilation time, and as a ``fori_loop`` it was slower
