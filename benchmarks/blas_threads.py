@@ -29,16 +29,6 @@ _GETTERS = (
 )
 
 
-def _loaded_openblas() -> list:
-    """Paths of the OpenBLAS libraries mapped into this process."""
-    try:
-        with open("/proc/self/maps") as maps:
-            paths = {line.split()[-1] for line in maps if "/" in line}
-    except OSError:
-        return []
-    return sorted(p for p in paths if "openblas" in os.path.basename(p).lower() and ".so" in p)
-
-
 def _call_first(path, names, *args):
     library = ctypes.CDLL(path)
     for name in names:
@@ -56,15 +46,19 @@ def configure(threads):
         for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ[variable] = str(threads)
         return
-    for path in _loaded_openblas():
+    from jaxcal._core.threads import loaded_openblas  # NumPy is loaded by now
+
+    for path in loaded_openblas():
         _call_first(path, _SETTERS, int(threads))
 
 
 def report() -> dict:
     """``{library file name: thread count}`` of every OpenBLAS loaded (call after NumPy, SciPy
     and a JAX linear-algebra call have loaded theirs)."""
+    from jaxcal._core.threads import loaded_openblas
+
     counts = {}
-    for path in _loaded_openblas():
+    for path in loaded_openblas():
         count = _call_first(path, _GETTERS)
         if count is not None:
             counts[os.path.basename(path)] = int(count)

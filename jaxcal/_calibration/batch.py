@@ -23,9 +23,9 @@ from .identify import (
     IdentificationOptions, IdentificationResult, host_loop_identification, identification_loop, is_traced,
 )
 from .._kinematics.manipulator import nominal_parameters_of
-from .methods import DEFAULT_DIVERGENCE_FACTOR, DEFAULT_MAX_ITERATIONS, DEFAULT_STEP_TOLERANCE, METHODS, check_method, make_solver
+from .methods import DEFAULT_DIVERGENCE_FACTOR, DEFAULT_MAX_ITERATIONS, DEFAULT_STEP_TOLERANCE, solver_for
 from .._identification.problem import CalibrationProblem
-from .solvers import AbstractSolver, LeastSquares, stack_size, stack_solvers
+from .solvers import stack_size, stack_solvers
 from .._core.programs import program
 
 
@@ -56,28 +56,6 @@ def _identify_batch(problems, solvers, options):
     return host_loop_identification(problems, solvers, options, axes=(0, 0))
 
 
-def _solvers_of(method, parameters, size=None):
-    """The stack of solvers of ``method`` (a name) over ``parameters``, or ``method`` itself
-    (a solver or a stack)."""
-    if not isinstance(method, str):
-        if not isinstance(method, AbstractSolver):
-            raise JaxcalInputError(f"method must be one of {sorted(METHODS)} or a stack of solvers, "
-                                   f"got {type(method).__name__}")
-        if parameters is not None:
-            raise JaxcalInputError("a stack of solvers carries its own parameters: pass parameters only with a method name")
-        return method
-    spec = METHODS[check_method(method)]
-    if not spec.parameter:
-        if parameters is not None:
-            raise JaxcalInputError(f"method {method!r} has no parameter; got parameters")
-        if size is None:
-            raise JaxcalInputError(f"method {method!r} has no parameter to sweep")
-        return stack_solvers([LeastSquares()] * size)
-    if parameters is None:
-        raise JaxcalInputError(f"method {method!r} needs its parameters {spec.parameter} (one per entry)")
-    return make_solver(method, jnp.atleast_1d(jnp.asarray(parameters)))
-
-
 def sweep(
     problem: CalibrationProblem,
     method,
@@ -95,7 +73,7 @@ def sweep(
     (``Ridge(mus)``, a :func:`jaxcal.internal.stack_solvers` mix). The result has a leading
     axis G. Options as in :func:`jaxcal.identify`.
     """
-    solvers = _solvers_of(method, parameters)
+    solvers = solver_for(method, parameters, stack=0)
     return _sweep(problem, stack_solvers([solvers]), _options(max_iterations, step_tolerance, divergence_factor))
 
 
@@ -123,7 +101,7 @@ def identify_batch(
     the program too. None: the whole batch in one call.
     """
     size = _batch_size(problems)
-    stacked = stack_solvers([_solvers_of(method, parameters, size)])
+    stacked = stack_solvers([solver_for(method, parameters, stack=size)])
     if stack_size(stacked) != size:
         raise JaxcalInputError(f"{stack_size(stacked)} solvers for a batch of {size} problems")
     options = _options(max_iterations, step_tolerance, divergence_factor)

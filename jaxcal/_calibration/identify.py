@@ -46,11 +46,11 @@ import numpy as np
 from .._core.arrays import array_namespace
 from .._core.errors import IdentificationError, JaxcalInputError
 from .._identification.identifiability import RANK_RTOL
-from .methods import DEFAULT_DIVERGENCE_FACTOR, DEFAULT_MAX_ITERATIONS, DEFAULT_STEP_TOLERANCE, METHODS, make_solver
+from .methods import DEFAULT_DIVERGENCE_FACTOR, DEFAULT_MAX_ITERATIONS, DEFAULT_STEP_TOLERANCE, solver_for
 from .._kinematics.parameters import AbstractParameters
 from .._identification.problem import CalibrationProblem, Linearisation
 from .._identification.robust import REWEIGHT_TOLERANCE, data_residual_weights, reweighted
-from .solvers import AbstractSolver, LinearStep, as_stacked
+from .solvers import LinearStep, as_stacked
 from .._core.programs import program
 
 
@@ -432,18 +432,6 @@ def raise_if_failed(result: IdentificationResult, what: str = "identification") 
     return result
 
 
-def _solver_of(method, parameter) -> AbstractSolver:
-    if isinstance(method, str):
-        if parameter is not None and method in METHODS and not METHODS[method].parameter:
-            raise JaxcalInputError(f"method {method!r} has no parameter; got parameter={parameter!r}")
-        return make_solver(method, parameter)
-    if not isinstance(method, AbstractSolver):
-        raise JaxcalInputError(f"method must be one of {sorted(METHODS)} or a solver, got {type(method).__name__}")
-    if parameter is not None:
-        raise JaxcalInputError("a solver object carries its own parameter: pass parameter only with a method name")
-    return method
-
-
 def identify(
     problem: CalibrationProblem,
     method,
@@ -474,7 +462,7 @@ def identify(
     Jit- and vmap-compatible.
     """
     options = IdentificationOptions.checked(max_iterations, step_tolerance, divergence_factor)
-    solver = as_stacked(_solver_of(method, parameter))
+    solver = as_stacked(solver_for(method, parameter))
     if is_traced(problem, solver):
         result = identification_loop(problem, solver, options)
     else:

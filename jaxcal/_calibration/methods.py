@@ -11,7 +11,7 @@ import numpy as np
 
 from .._core.arrays import device_array
 from .._core.errors import JaxcalInputError
-from .solvers import LeastSquares, Ridge, TruncatedSVD
+from .solvers import AbstractSolver, LeastSquares, Ridge, TruncatedSVD, stack_solvers
 
 
 class Method(NamedTuple):
@@ -85,3 +85,30 @@ def make_solver(method: str, parameter=None):
     if parameter is None:
         raise JaxcalInputError(f"method {method!r} needs its parameter {spec.parameter}")
     return spec.solver(parameter)
+
+
+def solver_for(method, parameter=None, *, stack: int = None) -> AbstractSolver:
+    """What ``identify``, ``sweep`` and ``identify_batch`` identify with: ``method`` by name with
+    its ``parameter``, or a solver object (or stack) of the caller's own, which carries its own.
+
+    ``stack``: None for one solver; 0 for a stack over ``parameter`` (a grid); B for a stack of B
+    entries (LS, which has no parameter, repeated B times).
+    """
+    if not isinstance(method, str):
+        if not isinstance(method, AbstractSolver):
+            raise JaxcalInputError(f"method must be one of {sorted(METHODS)} or a solver, got {type(method).__name__}")
+        if parameter is not None:
+            raise JaxcalInputError("a solver object carries its own parameter: pass parameter only with a method name")
+        return method
+    spec = METHODS[check_method(method)]
+    if not spec.parameter:
+        if parameter is not None:
+            raise JaxcalInputError(f"method {method!r} has no parameter; got parameter={parameter!r}")
+        if stack == 0:
+            raise JaxcalInputError(f"method {method!r} has no parameter to sweep")
+        return spec.solver() if stack is None else stack_solvers([spec.solver()] * stack)
+    if parameter is None:
+        many = stack is not None
+        raise JaxcalInputError(f"method {method!r} needs its parameter{'s' if many else ''} {spec.parameter}"
+                               + (" (one per entry)" if many else ""))
+    return spec.solver(parameter if stack is None else jnp.atleast_1d(jnp.asarray(parameter)))

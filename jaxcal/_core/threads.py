@@ -47,7 +47,8 @@ def needs_thread_limit(version: str = None) -> bool:
     return ".".join(version.split(".")[:2]) in AFFECTED_JAXLIB
 
 
-def _loaded_openblas() -> list:
+def loaded_openblas() -> list:
+    """Paths of the OpenBLAS libraries mapped into this process."""
     try:
         with open("/proc/self/maps") as maps:
             paths = {line.split()[-1] for line in maps if "/" in line}
@@ -60,7 +61,7 @@ def _set_openblas_threads(threads: int) -> None:
     """Set the thread count of every OpenBLAS loaded in the process (as threadpoolctl does),
     and of those loaded later (through ``OPENBLAS_NUM_THREADS``)."""
     os.environ["OPENBLAS_NUM_THREADS"] = str(threads)
-    for path in _loaded_openblas():
+    for path in loaded_openblas():
         try:
             library = ctypes.CDLL(path)
         except OSError:
